@@ -1,0 +1,42 @@
+"""act-phys: physics-grounded validation, refinement and robot retargeting for
+skeleton animation of any topology.
+
+Everything physical happens on a MuJoCo model plus a qpos trajectory; this package
+holds the animation-domain data model (:class:`Skeleton`, :class:`Motion`,
+:class:`Tracks`, :class:`SkinPrior`), the file formats and the checks.
+"""
+
+from act_phys.errors import (
+    ActPhysError,
+    FormatError,
+    InputError,
+    MappingError,
+    ModelBuildError,
+    MotionError,
+    SkeletonError,
+    SolverError,
+)
+from act_phys.io import load, load_asset, save
+from act_phys.motion import Motion
+from act_phys.skeleton import EndSite, Skeleton, SourceInfo
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ActPhysError",
+    "EndSite",
+    "FormatError",
+    "InputError",
+    "MappingError",
+    "ModelBuildError",
+    "Motion",
+    "MotionError",
+    "Skeleton",
+    "SkeletonError",
+    "SolverError",
+    "SourceInfo",
+    "__version__",
+    "load",
+    "load_asset",
+    "save",
+]
