@@ -243,7 +243,9 @@ class Motion:
                 [
                     m.translations
                     if m.translations is not None
-                    else np.broadcast_to(m.skeleton.offsets, (m.num_frames, *m.skeleton.offsets.shape))
+                    else np.broadcast_to(
+                        m.skeleton.offsets, (m.num_frames, *m.skeleton.offsets.shape)
+                    )
                     for m in motions
                 ]
             )

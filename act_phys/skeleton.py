@@ -236,8 +236,7 @@ class Skeleton:
                 k = par[k]
         if len(roots) != 1:
             raise SkeletonError(
-                f"a skeleton has exactly one root; found {len(roots)}: "
-                f"{[names[r] for r in roots]}"
+                f"a skeleton has exactly one root; found {len(roots)}: {[names[r] for r in roots]}"
             )
         children: list[list[int]] = [[] for _ in range(J)]
         for j, p in enumerate(par):
@@ -262,7 +261,9 @@ class Skeleton:
             offsets=offs[order],
             rest_rotations=rest,
             end_sites=tuple(EndSite(n, new_index[int(p)], np.asarray(o)) for n, p, o in end_sites),
-            rotation_orders=None if rotation_orders is None else [rotation_orders[o] for o in order],
+            rotation_orders=None
+            if rotation_orders is None
+            else [rotation_orders[o] for o in order],
             source=source or SourceInfo(),
         )
 

@@ -37,9 +37,7 @@ def detect_format(path: str | os.PathLike[str]) -> str:
     p = Path(path)
     fmt = _FORMATS.get(p.suffix.lower())
     if fmt is None:
-        raise FormatError(
-            f"unknown file type {p.suffix!r}; known: {sorted(_FORMATS)}", path=p
-        )
+        raise FormatError(f"unknown file type {p.suffix!r}; known: {sorted(_FORMATS)}", path=p)
     return fmt
 
 
