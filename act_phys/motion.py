@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from act_phys.errors import MotionError
-from act_phys.rotations import quat_slerp, quat_to_matrix
+from act_phys.rotations import quat_slerp
 from act_phys.skeleton import Skeleton
 
 __all__ = ["Motion"]
@@ -148,33 +148,64 @@ class Motion:
         t[:, 0] = self.root_pos
         return t
 
-    def fk(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """World rotations (T, J, 3, 3) and world positions (T, J, 3), m, Z-up."""
+    def _fk_soa(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """FK in a joints × components × frames layout: R (J, 3, 3, T), p (J, 3, T).
+
+        Small 3×3 products are written out element by element over (joints, frames)
+        arrays: numpy's matmul loops over tiny matrices one at a time and is several
+        times slower at this size.
+        """
         sk = self.skeleton
         T, J = self.num_frames, sk.num_joints
-        R_local = quat_to_matrix(self.rotations)
-        R = np.empty((T, J, 3, 3))
-        p = np.empty((T, J, 3))
-        R[:, 0] = R_local[:, 0]
-        p[:, 0] = self.root_pos
-        parents = sk.parents
+        q = np.ascontiguousarray(self.rotations.transpose(1, 2, 0))  # (J, 4, T)
+        w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+        L = np.empty((J, 3, 3, T))
+        L[:, 0, 0] = 1 - 2 * (y * y + z * z)
+        L[:, 0, 1] = 2 * (x * y - w * z)
+        L[:, 0, 2] = 2 * (x * z + w * y)
+        L[:, 1, 0] = 2 * (x * y + w * z)
+        L[:, 1, 1] = 1 - 2 * (x * x + z * z)
+        L[:, 1, 2] = 2 * (y * z - w * x)
+        L[:, 2, 0] = 2 * (x * z - w * y)
+        L[:, 2, 1] = 2 * (y * z + w * x)
+        L[:, 2, 2] = 1 - 2 * (x * x + y * y)
+        R = np.empty((J, 3, 3, T))
+        p = np.empty((J, 3, T))
+        R[0] = L[0]
+        p[0] = self.root_pos.T
         if self.translations is None:
-            offs = sk.offsets
-            for j in range(1, J):
-                k = parents[j]
-                np.matmul(R[:, k], R_local[:, j], out=R[:, j])
-                p[:, j] = p[:, k] + R[:, k] @ offs[j]
+            t_all = np.broadcast_to(sk.offsets[:, :, None], (J, 3, T))
         else:
-            tr = self.translations
-            for j in range(1, J):
-                k = parents[j]
-                np.matmul(R[:, k], R_local[:, j], out=R[:, j])
-                p[:, j] = p[:, k] + np.einsum("tab,tb->ta", R[:, k], tr[:, j])
+            t_all = self.translations.transpose(1, 2, 0)
+        # Joints at the same depth are independent given their parents: one batched
+        # step per tree level.
+        for idx, par in sk.depth_levels:
+            Rp = R[par]
+            Lc = L[idx]
+            tc = t_all[idx]
+            Rc = np.empty_like(Lc)
+            for i in range(3):
+                a0, a1, a2 = Rp[:, i, 0], Rp[:, i, 1], Rp[:, i, 2]
+                for k in range(3):
+                    Rc[:, i, k] = a0 * Lc[:, 0, k] + a1 * Lc[:, 1, k] + a2 * Lc[:, 2, k]
+            R[idx] = Rc
+            p[idx] = p[par] + (
+                Rp[:, :, 0] * tc[:, None, 0]
+                + Rp[:, :, 1] * tc[:, None, 1]
+                + Rp[:, :, 2] * tc[:, None, 2]
+            )
         return R, p
+
+    def fk(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """World rotations (T, J, 3, 3) and world positions (T, J, 3), m, Z-up."""
+        R, p = self._fk_soa()
+        return np.ascontiguousarray(R.transpose(3, 0, 1, 2)), np.ascontiguousarray(
+            p.transpose(2, 0, 1)
+        )
 
     def positions(self) -> NDArray[np.float64]:
         """(T, J, 3) world joint positions, m, Z-up."""
-        return self.fk()[1]
+        return np.ascontiguousarray(self._fk_soa()[1].transpose(2, 0, 1))
 
     def world_rotations(self) -> NDArray[np.float64]:
         """(T, J, 3, 3) world rotation of each joint's frame."""

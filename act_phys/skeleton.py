@@ -307,6 +307,16 @@ class Skeleton:
         return d
 
     @cached_property
+    def depth_levels(self) -> tuple[tuple[NDArray[np.int64], NDArray[np.int64]], ...]:
+        """Non-root joints grouped by depth: ``(joints, their parents)`` per level,
+        shallowest first, for kinematics batched over independent joints."""
+        out = []
+        for d in range(1, int(self.depth.max()) + 1 if self.num_joints > 1 else 1):
+            idx = np.flatnonzero(self.depth == d)
+            out.append((idx, self.parents[idx]))
+        return tuple(out)
+
+    @cached_property
     def leaves(self) -> tuple[int, ...]:
         """Joints without child joints."""
         return tuple(j for j, c in enumerate(self.children) if not c)
