@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _machine import machine  # noqa: E402
+from _machine import machine
 
-from act_phys import Motion, Skeleton  # noqa: E402
-from act_phys.rotations import axis_angle_to_quat  # noqa: E402
+from act_phys import Motion, Skeleton
+from act_phys.rotations import axis_angle_to_quat
 
 
 def random_skeleton(J: int, rng: np.random.Generator, chain: bool = False) -> Skeleton:
