@@ -442,15 +442,24 @@ class Skeleton:
 
     @cached_property
     def leg_length(self) -> float | None:
-        """Median length along the bones of the leg chains (m), or ``None`` without legs.
+        """Median rest-pose drop along Z from each leg chain's top joint to its lowest
+        point (the leaf joint or its end sites), m; ``None`` without legs.
 
-        Measured as the rest-pose distance from the chain's top to its foot-most joint
-        summed bone by bone (a bent leg counts its full length)."""
+        The vertical drop, not the sum of bones, because the height of the body above
+        its feet is what ground thresholds scale with (a bird's folded leg or a human's
+        horizontal toe bone would inflate a bone sum)."""
         legs = self.legs
         if not legs:
             return None
-        lengths = [float(sum(self.bone_lengths[j] for j in chain[1:])) for chain in legs]
-        return float(np.median(lengths))
+        pts = self.rest_positions
+        site_z: dict[int, float] = {}
+        for s, pos in zip(self.end_sites, self.rest_end_site_positions, strict=True):
+            site_z[s.parent] = min(site_z.get(s.parent, np.inf), float(pos[2]))
+        drops = [
+            float(pts[chain[0], 2] - min(pts[chain[-1], 2], site_z.get(chain[-1], np.inf)))
+            for chain in legs
+        ]
+        return float(np.median(drops))
 
     @cached_property
     def scale(self) -> float:

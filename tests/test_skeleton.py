@@ -32,9 +32,9 @@ def test_derived_structure():
     np.testing.assert_allclose(sk.rest_positions[3], [0.1, 0, 0.0])
     assert sk.height == pytest.approx(1.5)
     assert len(sk.legs) == 2
-    # Leg length: hip offset 0.1 + 0.45 + 0.45 along the bones.
-    assert sk.leg_length == pytest.approx(1.0)
-    assert sk.scale == pytest.approx(1.0)
+    # Leg length: the drop from the hips (z = 0.9) to the feet (z = 0).
+    assert sk.leg_length == pytest.approx(0.9)
+    assert sk.scale == pytest.approx(0.9)
 
 
 def test_snake_scale_uses_extent():
