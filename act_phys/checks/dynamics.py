@@ -1,0 +1,479 @@
+"""Dynamics: the external wrench a motion needs, and how much of it contact can supply.
+
+Method
+------
+1. Generalised velocities and accelerations come from finite differences of qpos
+   (:attr:`CheckContext.qvel`, :attr:`CheckContext.qacc`, by ``mj_differentiatePos``).
+2. Inverse dynamics with every constraint (contacts, joint limits, equalities), joint
+   springs and dampers, and the fluid medium switched off, on a copy of the model:
+   ``mj_inverse`` gives the generalised force ``M(q) qacc + c(q, qvel)`` the motion
+   needs. Its six components at the free root joint are the net external wrench on the
+   character: internal joint torques cancel in the floating-base rows, so only the
+   outside world (the ground) can supply them. MuJoCo's free-joint convention: the
+   linear part is a world-frame force at the joint anchor, the angular part a torque
+   about the anchor in the root body's *local* frame. We rotate it to the world and
+   move it to the centre of mass ``c`` of the root's subtree:
+   ``F``, ``tau_c = R tau_local + (x_anchor - c) x F``.
+3. Ground reaction forces: one contact point per in-contact body (its ``contact:<body>``
+   site, else the lowest point of its collision geometry, else its origin). Each
+   point's force lies in a linearised friction cone, a pyramid of ``cone_edges`` unit
+   edge vectors ``e_k = (mu cos t_k, mu sin t_k, 1) / sqrt(1 + mu^2)`` with
+   ``t_k = 2 pi k / cone_edges``, around the floor normal +z. The force ``e_k`` at ``p``
+   contributes the wrench ``(e_k, (p - c) x e_k)``; this is exactly the root rows of the
+   contact Jacobian transpose ``J(p)^T e_k`` (tests check it against ``mj_jac``),
+   expressed about ``c`` in the world frame.
+4. Non-negative least squares (``scipy.optimize.nnls``) over the edge multipliers. The
+   force rows are weighted :data:`FORCE_PRIORITY` times the torque rows divided by a
+   length (the larger of the character's scale and the frame's longest lever arm, so
+   both are in newtons): this approximates a lexicographic
+   fit, first explain as much of the net *force* as the friction cones allow, then as
+   much of the torque as remains possible. The decomposition is then well defined: the
+   residual force is the distance from the needed force to the friction cone (a property
+   of linear momentum alone), the residual torque what the contact points cannot supply
+   about the centre of mass given that force (balance: a centre of pressure outside the
+   support). Frames without contact skip the solve: the whole wrench is residual.
+5. The residual ("hand of god") force and torque, per frame, and as ratios to the
+   body weight ``m g`` and to ``m g L``.
+
+The residual force is the Euclidean distance to the cone: a box needing horizontal
+acceleration ``a > mu g`` on a point contact has residual ``m (a - mu g) / sqrt(1 +
+mu^2)`` along an edge direction (the closest admissible force also raises the normal
+force), not ``m (a - mu g)``. The pyramid is inscribed in the circular cone: along an
+edge it admits friction up to ``mu``, midway between edges only up to
+``mu cos(pi / cone_edges)`` (0.924 mu for 8 edges).
+
+Centre of mass and support. In frames with at least one in-contact body, the ground
+projection of the centre of mass against the convex hull of the in-contact points'
+ground projections: the distance outside it (0 inside), mm. With one contact point
+the hull is that point, with two a segment. This is the static-balance criterion; it
+says nothing about dynamic balance (that is the residual torque).
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import nnls
+
+from act_phys.checks.base import CONTACT_SITE_PREFIX, CheckContext, FamilyResult
+from act_phys.errors import InputError
+
+__all__ = [
+    "FORCE_PRIORITY",
+    "NAME",
+    "body_contact_points",
+    "cone_edges_world",
+    "distance_outside_hull",
+    "lowest_geom_points",
+    "run",
+]
+
+NAME = "dynamics"
+#: Weight of the force rows against the (scale-normalised) torque rows in the NNLS fit.
+FORCE_PRIORITY = 1e3
+#: Standard gravity, used to normalise when the model has gravity switched off.
+G0 = 9.80665
+
+_DISABLE = (
+    mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
+    | mujoco.mjtDisableBit.mjDSBL_SPRING
+    | mujoco.mjtDisableBit.mjDSBL_DAMPER
+)
+
+
+# ---------------------------------------------------------------------------- geometry
+
+
+def cone_edges_world(mu: float, n: int) -> NDArray[np.float64]:
+    """(n, 3) unit edge vectors of the friction pyramid around +z (see module doc)."""
+    t = 2.0 * np.pi * np.arange(n) / n
+    e = np.stack([mu * np.cos(t), mu * np.sin(t), np.ones(n)], axis=1)
+    return e / np.sqrt(1.0 + mu * mu)
+
+
+#: Direction components below this count as zero, so a face or an edge lying flat on
+#: the floor gives its centre rather than an arbitrary corner.
+_FLAT = 1e-6
+
+
+def _sign(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.where(x > _FLAT, 1.0, np.where(x < -_FLAT, -1.0, 0.0))
+
+
+def _geom_support_local(
+    model: mujoco.MjModel, g: int, d: NDArray[np.float64]
+) -> NDArray[np.float64] | None:
+    """(T, 3) point of geom ``g`` furthest along local directions ``d`` (T, 3), or None."""
+    typ = model.geom_type[g]
+    size = model.geom_size[g]
+    G = mujoco.mjtGeom
+    if typ == G.mjGEOM_SPHERE:
+        return size[0] * d
+    if typ == G.mjGEOM_CAPSULE:
+        s = size[0] * d
+        s[:, 2] += size[1] * _sign(d[:, 2])
+        return s
+    if typ == G.mjGEOM_CYLINDER:
+        rho = np.linalg.norm(d[:, :2], axis=1, keepdims=True)
+        s = np.zeros_like(d)
+        s[:, :2] = np.where(rho > _FLAT, size[0] * d[:, :2] / np.maximum(rho, _FLAT), 0.0)
+        s[:, 2] = size[1] * _sign(d[:, 2])
+        return s
+    if typ == G.mjGEOM_BOX:
+        return size[None, :] * _sign(d)
+    if typ == G.mjGEOM_ELLIPSOID:
+        sd = size[None, :] * d
+        return size[None, :] * sd / np.maximum(np.linalg.norm(sd, axis=1, keepdims=True), 1e-12)
+    if typ == G.mjGEOM_MESH:
+        mid = model.geom_dataid[g]
+        adr, num = model.mesh_vertadr[mid], model.mesh_vertnum[mid]
+        v = np.asarray(model.mesh_vert[adr : adr + num], dtype=np.float64)
+        return v[np.argmax(d @ v.T, axis=1)]
+    return None  # planes, height fields, SDFs: no finite lowest point
+
+
+def lowest_geom_points(
+    model: mujoco.MjModel,
+    body: int,
+    geom_xpos: NDArray[np.float64],
+    geom_xmat: NDArray[np.float64],
+    body_xpos: NDArray[np.float64] | None = None,
+) -> NDArray[np.float64]:
+    """(T, 3) lowest point (min world z) of ``body``'s collision geometry per frame, m.
+
+    Uses the geoms that collide (``contype | conaffinity`` non-zero), or all of the
+    body's geoms when none does; the body origin ``body_xpos`` (T, 3) when it has no
+    geom with a finite surface.
+
+    Parameters
+    ----------
+    geom_xpos : (T, ngeom, 3), geom_xmat : (T, ngeom, 9) as in :class:`CheckContext`.
+    """
+    gids = np.flatnonzero(model.geom_bodyid == body)
+    coll = gids[(model.geom_contype[gids] | model.geom_conaffinity[gids]) != 0]
+    gids = coll if coll.size else gids
+    T = geom_xpos.shape[0]
+    best = None
+    best_z = None
+    for g in gids:
+        R = geom_xmat[:, g].reshape(T, 3, 3)
+        down = -R[:, 2, :]  # world -z in the geom frame: R^T (0, 0, -1)
+        s = _geom_support_local(model, int(g), down)
+        if s is None:
+            continue
+        p = geom_xpos[:, g] + np.einsum("tij,tj->ti", R, s)
+        if best is None:
+            best, best_z = p, p[:, 2]
+        else:
+            lower = p[:, 2] < best_z
+            best = np.where(lower[:, None], p, best)
+            best_z = np.minimum(best_z, p[:, 2])
+    if best is None:
+        if body_xpos is None:
+            raise InputError(f"body {model.body(body).name!r} has no geometry to stand on")
+        return np.array(body_xpos, dtype=np.float64)
+    return best
+
+
+def body_contact_points(ctx: CheckContext, bodies: Sequence[int]) -> NDArray[np.float64]:
+    """(T, B, 3) one ground-contact point per body per frame, world, m.
+
+    The body's ``contact:<body name>`` site when the model has one, else the lowest
+    point of its collision geometry (:func:`lowest_geom_points`).
+    """
+    m = ctx.model
+    out = np.empty((ctx.num_frames, len(bodies), 3))
+    for i, b in enumerate(bodies):
+        sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, CONTACT_SITE_PREFIX + m.body(b).name)
+        if sid >= 0:
+            out[:, i] = ctx.site_xpos[:, sid]
+        else:
+            out[:, i] = lowest_geom_points(m, b, ctx.geom_xpos, ctx.geom_xmat, ctx.xpos[:, b])
+    return out
+
+
+def distance_outside_hull(points: ArrayLike, c: ArrayLike) -> float:
+    """Distance of the 2-D point ``c`` outside the convex hull of ``points`` (n, 2).
+
+    0 inside or on the hull; for one point the distance to it, for collinear points the
+    distance to their segment.
+    """
+    P = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    c = np.asarray(c, dtype=np.float64)
+    if P.shape[0] == 0:
+        raise InputError("the support polygon needs at least one point")
+    hull = _hull(P)
+    if hull.shape[0] == 1:
+        return float(np.linalg.norm(c - hull[0]))
+    a = hull
+    b = np.roll(hull, -1, axis=0)
+    if hull.shape[0] >= 3:
+        ab = b - a
+        cross = ab[:, 0] * (c[1] - a[:, 1]) - ab[:, 1] * (c[0] - a[:, 0])
+        if np.all(cross >= -1e-12):  # counter-clockwise hull: inside is left of every edge
+            return 0.0
+    ab = b - a
+    t = np.clip(
+        np.einsum("ij,ij->i", c - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300), 0, 1
+    )
+    closest = a + t[:, None] * ab
+    return float(np.min(np.linalg.norm(c - closest, axis=1)))
+
+
+def _hull(P: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Counter-clockwise convex hull (Andrew's monotone chain) of a few 2-D points."""
+    P = np.unique(P, axis=0)
+    if P.shape[0] <= 2:
+        return P
+
+    def half(pts: NDArray[np.float64]) -> list[NDArray[np.float64]]:
+        h: list[NDArray[np.float64]] = []
+        for p in pts:
+            while len(h) >= 2:
+                o, a = h[-2], h[-1]
+                if (a[0] - o[0]) * (p[1] - o[1]) - (a[1] - o[1]) * (p[0] - o[0]) > 1e-15:
+                    break
+                h.pop()
+            h.append(p)
+        return h
+
+    lower = half(P)
+    upper = half(P[::-1])
+    return np.array(lower[:-1] + upper[:-1])
+
+
+# ---------------------------------------------------------------------------- the check
+
+
+def _free_root(model: mujoco.MjModel) -> int | None:
+    """Id of the first free joint on a child of the world, or None."""
+    for j in range(model.njnt):
+        if (
+            model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE
+            and model.body_parentid[model.jnt_bodyid[j]] == 0
+        ):
+            return j
+    return None
+
+
+def run(
+    ctx: CheckContext,
+    *,
+    contact_bodies: Sequence[int] = (),
+    in_contact: ArrayLike | None = None,
+    contact_points: ArrayLike | None = None,
+    mu: float = 0.8,
+    cone_edges: int = 8,
+    contact_height: float | None = None,
+) -> FamilyResult:
+    """Residual external wrench of a motion after ground reaction forces, per frame.
+
+    Parameters
+    ----------
+    ctx : CheckContext
+    contact_bodies : sequence of B int
+        MuJoCo body ids that may touch the ground (e.g. the feet).
+    in_contact : (T, B) bool, optional
+        Which of them touch the ground in each frame (family 1's contact labels). When
+        omitted, a body is in contact when its contact point is within
+        ``contact_height`` of the floor.
+    contact_points : (T, B, 3) float, optional
+        The contact point of each body per frame, world, m; by default
+        `body_contact_points` (``contact:<body>`` site, else lowest geometry point).
+    mu : float
+        Friction coefficient (> 0).
+    cone_edges : int
+        Edges of the friction pyramid (>= 3).
+    contact_height : float, optional
+        Only used without ``in_contact``; default 3 % of ``ctx.scale``, m.
+
+    Returns
+    -------
+    FamilyResult
+        series: ``needed_force`` (T, 3) N and ``needed_torque`` (T, 3) N·m (world,
+        about the centre of mass), ``grf`` (T, B, 3) N, ``residual_force`` (T, 3) N,
+        ``residual_torque`` (T, 3) N·m, ``residual_force_ratio`` (T,) of m·g,
+        ``residual_torque_ratio`` (T,) of m·g·scale, ``com`` (T, 3) m,
+        ``com_outside_support_mm`` (T,) (NaN without support), ``support`` (T,) bool.
+        summary: ``residual_force_ratio_mean/_p95/_max``,
+        ``residual_torque_ratio_mean/_p95/_max``, ``residual_force_mean_n``,
+        ``mass_kg``, ``support_frames``, ``com_outside_support_mm_mean/_max``,
+        ``com_outside_support_frames_pct`` (share of support frames outside by > 1 mm).
+        All ``None`` when the model has no free root joint (a fixed base needs no
+        external wrench explanation).
+    """
+    m = ctx.model
+    T = ctx.num_frames
+    bodies = [int(b) for b in contact_bodies]
+    for b in bodies:
+        if not 0 < b < m.nbody:
+            raise InputError(f"contact body id {b} is not a body of this model (1..{m.nbody - 1})")
+    B = len(bodies)
+    if not mu > 0 or not np.isfinite(mu):
+        raise InputError(f"friction coefficient mu must be positive, got {mu}")
+    if int(cone_edges) != cone_edges or cone_edges < 3:
+        raise InputError(f"cone_edges must be an integer >= 3, got {cone_edges}")
+    cone_edges = int(cone_edges)
+    L = float(ctx.scale)
+    gvec = np.asarray(m.opt.gravity, dtype=np.float64)
+    g = float(np.linalg.norm(gvec)) or G0
+    thresholds: dict[str, float] = {
+        "mu": float(mu),
+        "cone_edges": float(cone_edges),
+        "torque_scale_m": L,
+        "gravity_m_s2": g,
+        "force_priority": FORCE_PRIORITY,
+        "com_outside_support_tol_mm": 1.0,
+    }
+
+    jroot = _free_root(m)
+    if jroot is None:
+        keys = [
+            "residual_force_ratio_mean",
+            "residual_force_ratio_p95",
+            "residual_force_ratio_max",
+            "residual_torque_ratio_mean",
+            "residual_torque_ratio_p95",
+            "residual_torque_ratio_max",
+            "residual_force_mean_n",
+            "mass_kg",
+            "support_frames",
+            "com_outside_support_mm_mean",
+            "com_outside_support_mm_max",
+            "com_outside_support_frames_pct",
+        ]
+        return FamilyResult(
+            NAME,
+            summary=dict.fromkeys(keys),
+            thresholds=thresholds,
+            details={"skipped": "the model has no free root joint"},
+        )
+
+    # Contact points and labels -------------------------------------------------------
+    if contact_points is None:
+        pts = body_contact_points(ctx, bodies)
+    else:
+        pts = np.asarray(contact_points, dtype=np.float64)
+        if pts.shape != (T, B, 3):
+            raise InputError(f"contact_points must have shape ({T}, {B}, 3), got {pts.shape}")
+        if not np.all(np.isfinite(pts)):
+            raise InputError("contact_points must be finite")
+    if in_contact is None:
+        h = 0.03 * L if contact_height is None else float(contact_height)
+        thresholds["contact_height_m"] = h
+        on = pts[:, :, 2] - ctx.floor_height <= h
+    else:
+        on = np.asarray(in_contact)
+        if on.shape != (T, B):
+            raise InputError(f"in_contact must have shape ({T}, {B}), got {on.shape}")
+        on = on.astype(bool)
+
+    # Inverse dynamics with constraints off ---------------------------------------------
+    mi = copy.deepcopy(m)
+    mi.opt.disableflags |= int(_DISABLE)
+    # a medium would push on the body too; the check asks what the ground must supply
+    mi.opt.density = 0.0
+    mi.opt.viscosity = 0.0
+    mi.opt.wind[:] = 0.0
+    d = mujoco.MjData(mi)
+    qpos, qvel, qacc = ctx.qpos, ctx.qvel, ctx.qacc
+    dof = int(m.jnt_dofadr[jroot])
+    broot = int(m.jnt_bodyid[jroot])
+    mass = float(m.body_subtreemass[broot])
+    frc = np.empty((T, 6))
+    anchor = np.empty((T, 3))
+    rmat = np.empty((T, 9))
+    com = np.empty((T, 3))
+    for t in range(T):
+        d.qpos[:] = qpos[t]
+        d.qvel[:] = qvel[t]
+        d.qacc[:] = qacc[t]
+        mujoco.mj_inverse(mi, d)
+        frc[t] = d.qfrc_inverse[dof : dof + 6]
+        anchor[t] = d.xanchor[jroot]
+        rmat[t] = d.xmat[broot]
+        com[t] = d.subtree_com[broot]
+
+    F = frc[:, :3]
+    tau = np.einsum("tij,tj->ti", rmat.reshape(T, 3, 3), frc[:, 3:]) + np.cross(anchor - com, F)
+
+    # Ground reaction forces by NNLS on the frames with contact ----------------------
+    edges = cone_edges_world(mu, cone_edges)  # (E, 3)
+    E = edges.shape[0]
+    grf = np.zeros((T, B, 3))
+    explained_f = np.zeros((T, 3))
+    explained_t = np.zeros((T, 3))
+    r = pts - com[:, None, :]  # (T, B, 3)
+    # torque rows in newtons: divided by a length no smaller than any lever arm of the
+    # frame, so that FORCE_PRIORITY really puts the force first whatever the scale
+    lever = np.maximum(L, np.linalg.norm(r, axis=2).max(axis=1, initial=0.0))
+    # (T, B, E, 3) torque about c of each unit edge force
+    mom = np.cross(r[:, :, None, :], edges[None, None, :, :])
+    A_full = np.empty((6, B * E))
+    for t in np.flatnonzero(on.any(axis=1)):
+        sel = np.flatnonzero(on[t])
+        n = sel.size * E
+        A = A_full[:, :n]
+        A[:3] = np.tile(edges.T, sel.size)
+        w_t = 1.0 / (lever[t] * FORCE_PRIORITY)
+        A[3:] = mom[t, sel].reshape(n, 3).T * w_t
+        b = np.concatenate([F[t], tau[t] * w_t])
+        lam, _ = nnls(A, b)
+        f_b = lam.reshape(sel.size, E) @ edges  # (nsel, 3)
+        grf[t, sel] = f_b
+        explained_f[t] = f_b.sum(axis=0)
+        explained_t[t] = np.cross(r[t, sel], f_b).sum(axis=0)
+
+    res_f = F - explained_f
+    res_t = tau - explained_t
+    weight = mass * g
+    fr = np.linalg.norm(res_f, axis=1) / weight
+    tr = np.linalg.norm(res_t, axis=1) / (weight * L)
+
+    # Centre of mass against the support polygon ----------------------------------------
+    support = on.any(axis=1)
+    outside = np.full(T, np.nan)
+    for t in np.flatnonzero(support):
+        outside[t] = 1000.0 * distance_outside_hull(pts[t, on[t], :2], com[t, :2])
+    ns = int(support.sum())
+    out_s = outside[support]
+
+    summary: dict[str, float | int | None] = {
+        "residual_force_ratio_mean": float(fr.mean()),
+        "residual_force_ratio_p95": float(np.percentile(fr, 95)),
+        "residual_force_ratio_max": float(fr.max()),
+        "residual_torque_ratio_mean": float(tr.mean()),
+        "residual_torque_ratio_p95": float(np.percentile(tr, 95)),
+        "residual_torque_ratio_max": float(tr.max()),
+        "residual_force_mean_n": float(np.linalg.norm(res_f, axis=1).mean()),
+        "mass_kg": mass,
+        "support_frames": ns,
+        "com_outside_support_mm_mean": float(out_s.mean()) if ns else None,
+        "com_outside_support_mm_max": float(out_s.max()) if ns else None,
+        "com_outside_support_frames_pct": float(100.0 * np.mean(out_s > 1.0)) if ns else None,
+    }
+    series = {
+        "needed_force": F,
+        "needed_torque": tau,
+        "grf": grf,
+        "residual_force": res_f,
+        "residual_torque": res_t,
+        "residual_force_ratio": fr,
+        "residual_torque_ratio": tr,
+        "com": com,
+        "com_outside_support_mm": outside,
+        "support": support,
+    }
+    details = {
+        "root_joint": m.joint(jroot).name,
+        "contact_bodies": [m.body(b).name for b in bodies],
+        "contact_frames": {m.body(b).name: int(on[:, i].sum()) for i, b in enumerate(bodies)},
+        "torque_about": "centre of mass of the root subtree, world frame",
+    }
+    return FamilyResult(
+        NAME, series=series, summary=summary, thresholds=thresholds, details=details
+    )
