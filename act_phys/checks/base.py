@@ -1,16 +1,26 @@
-"""What every check family shares: the trajectory context and the result type.
+"""What every check family shares: the trajectory context, the options and the result type.
 
 A check family (one module each in this package) is a function
 ``run(ctx: CheckContext, ...) -> FamilyResult``. The context holds the MuJoCo model,
-the qpos trajectory and the character's scale, and computes the kinematic pass
-(``mj_kinematics`` per frame) once, lazily, for all families to share.
+the qpos trajectory and the character's scale, and computes the single per-frame
+Python pass (``mj_kinematics`` + ``mj_collision``) once, lazily, for all families to
+share; everything downstream of that pass is vectorised numpy over frames.
+
+The collision half of the pass runs on a private copy of the model in which every geom
+welded to the world (the floor plane, static scenery) is switched off and margins are
+zero, so the contacts it collects are exactly the body-body penetrations (distance < 0)
+that MuJoCo's own filtering (contype/conaffinity, parent-child, ``<exclude>``) admits.
+Ground contact is not taken from MuJoCo: the floor may sit anywhere (``floor="auto"``),
+so the ground checks measure the geometry's height analytically instead.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass, field
+import copy
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
+from typing import Any, TypeVar
 
 import mujoco
 import numpy as np
@@ -18,13 +28,23 @@ from numpy.typing import NDArray
 
 from act_phys.errors import InputError
 
-__all__ = ["CONTACT_SITE_PREFIX", "SCALE_NUMERIC", "CheckContext", "FamilyResult", "model_scale"]
+__all__ = [
+    "CONTACT_SITE_PREFIX",
+    "SCALE_NUMERIC",
+    "CheckContext",
+    "CheckOptions",
+    "Contacts",
+    "FamilyResult",
+    "model_scale",
+]
 
 #: Sites whose name starts with this mark a body's ground-contact point; mjcf.build
 #: adds them, and checks default to the bodies that carry them.
 CONTACT_SITE_PREFIX = "contact:"
 #: Name of the custom numeric in which mjcf.build stores the character's scale (m).
 SCALE_NUMERIC = "act_phys_scale"
+
+_T = TypeVar("_T")
 
 
 def model_scale(model: mujoco.MjModel) -> float:
@@ -43,6 +63,68 @@ def model_scale(model: mujoco.MjModel) -> float:
     return max(0.5 * float(z.max() - z.min()), 1e-3)
 
 
+@dataclass(frozen=True)
+class CheckOptions:
+    """Thresholds of the check families. Lengths in m, speeds in m/s, angles in degrees.
+
+    Size-dependent thresholds are given relative to the character's scale (``*_rel``,
+    a fraction of scale) with an absolute override (same name without ``_rel``); the
+    report states both the relative value and the absolute one used.
+
+    Parameters
+    ----------
+    contact_height_rel, contact_height : a body is in ground contact when its lowest
+        geometry is at most this far above the floor (default 3 % of scale: 2.6 cm for
+        an 0.85 m human leg, 6 mm for a 0.2 m fox leg).
+    skate_speed_rel, skate_speed : an in-contact body skates when its contact point
+        slides horizontally faster than this (default 0.1 scale/s: 8.5 cm/s for a human).
+    penetration_tolerance_rel, penetration_tolerance : a frame counts as penetrating
+        the floor when the depth exceeds this (default 1 % of scale).
+    ballistic_tolerance : a frame is airborne (ballistic, so not floating) when the
+        centre of mass accelerates vertically at -g within this fraction of g.
+    self_penetration_tolerance : depth (m) above which a body-body overlap counts.
+    joint_limit_tolerance_deg : excess (deg) above which a joint counts as beyond its
+        range; ``joint_limit_tolerance_m`` the same for slide joints.
+    worst : how many worst bodies / pairs / joints the report lists.
+    family_options : extra keyword arguments per family name, passed to that family's
+        ``run`` (e.g. ``{"dynamics": {"mu": 0.8}}``).
+    """
+
+    contact_height_rel: float = 0.03
+    contact_height: float | None = None
+    skate_speed_rel: float = 0.1
+    skate_speed: float | None = None
+    penetration_tolerance_rel: float = 0.01
+    penetration_tolerance: float | None = None
+    ballistic_tolerance: float = 0.3
+    self_penetration_tolerance: float = 0.001
+    joint_limit_tolerance_deg: float = 0.5
+    joint_limit_tolerance_m: float = 0.001
+    worst: int = 5
+    family_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            if f.name in ("family_options", "worst"):
+                continue
+            v = getattr(self, f.name)
+            if v is None:
+                continue
+            if not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
+                raise InputError(f"CheckOptions.{f.name} must be a finite number >= 0, got {v!r}")
+        if not isinstance(self.worst, int) or self.worst < 0:
+            raise InputError(f"CheckOptions.worst must be an int >= 0, got {self.worst!r}")
+        if not isinstance(self.family_options, Mapping):
+            raise InputError("CheckOptions.family_options must map family names to dicts")
+
+    def absolute(self, name: str, scale: float) -> float:
+        """The absolute threshold ``name`` (m or m/s) for a character of ``scale`` m."""
+        override = getattr(self, name)
+        if override is not None:
+            return float(override)
+        return float(getattr(self, name + "_rel")) * scale
+
+
 @dataclass(frozen=True, eq=False)
 class FamilyResult:
     """What one check family found.
@@ -50,7 +132,8 @@ class FamilyResult:
     ``series`` holds per-frame arrays whose first axis is the frame (T, ...);
     ``summary`` holds scalars (``None`` where a metric does not apply);
     ``thresholds`` the thresholds used, in SI units; ``details`` anything else worth
-    reporting (worst bodies, pair names), JSON-serialisable.
+    reporting (worst bodies, pair names), JSON-serialisable. By convention
+    ``details["columns"]`` maps a 2-D series name to the labels of its second axis.
     """
 
     name: str
@@ -58,6 +141,48 @@ class FamilyResult:
     summary: Mapping[str, float | int | None] = field(default_factory=dict)
     thresholds: Mapping[str, float] = field(default_factory=dict)
     details: Mapping[str, object] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False)
+class Contacts:
+    """Body-body penetrations found by ``mj_collision`` over the trajectory.
+
+    One row per MuJoCo contact with distance < 0 (world-welded geoms excluded).
+
+    Attributes
+    ----------
+    frame : (N,) int, frame index
+    geom : (N, 2) int, geom ids
+    body : (N, 2) int, body ids of those geoms
+    dist : (N,) float, signed distance (negative: penetration depth), m
+    pos : (N, 3) float, contact point, world, m
+    """
+
+    frame: NDArray[np.int64]
+    geom: NDArray[np.int64]
+    body: NDArray[np.int64]
+    dist: NDArray[np.float64]
+    pos: NDArray[np.float64]
+
+    def __len__(self) -> int:
+        return int(self.frame.shape[0])
+
+
+def _collision_model(model: mujoco.MjModel) -> mujoco.MjModel:
+    """A copy of ``model`` whose collision pass yields only body-body penetrations."""
+    m = copy.deepcopy(model)
+    static = m.body_weldid[m.geom_bodyid] == 0
+    m.geom_contype[static] = 0
+    m.geom_conaffinity[static] = 0
+    # Margins make MuJoCo report near-misses too; we want penetrations only, and fewer
+    # contacts keep the pass fast.
+    m.geom_margin[:] = 0.0
+    m.geom_gap[:] = 0.0
+    if m.npair:
+        m.pair_margin[:] = 0.0
+        m.pair_gap[:] = 0.0
+    m.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    return m
 
 
 @dataclass(frozen=True, eq=False)
@@ -80,6 +205,8 @@ class CheckContext:
     floor_height: float = 0.0
 
     def __post_init__(self) -> None:
+        if not isinstance(self.model, mujoco.MjModel):
+            raise InputError(f"model must be a mujoco.MjModel, got {type(self.model).__name__}")
         q = np.asarray(self.qpos, dtype=np.float64)
         if q.ndim != 2 or q.shape[1] != self.model.nq:
             raise InputError(
@@ -94,10 +221,42 @@ class CheckContext:
             raise InputError(f"qpos is not finite at frame {t} (coordinate {col})")
         if not np.isfinite(self.fps) or self.fps <= 0:
             raise InputError(f"fps must be positive, got {self.fps}")
+        if not np.isfinite(self.floor_height):
+            raise InputError(f"floor height must be finite, got {self.floor_height}")
+        q = np.ascontiguousarray(q)
+        q.setflags(write=False)
         object.__setattr__(self, "qpos", q)
         object.__setattr__(self, "fps", float(self.fps))
-        if self.scale <= 0:
+        object.__setattr__(self, "floor_height", float(self.floor_height))
+        if not np.isfinite(self.scale) or self.scale <= 0:
             object.__setattr__(self, "scale", model_scale(self.model))
+        object.__setattr__(self, "_memo", {})
+
+    # ------------------------------------------------------------------ sharing
+
+    def memo(self, key: str, compute: Callable[[], _T]) -> _T:
+        """``compute()`` once per context (and its :meth:`with_floor` copies)."""
+        store: dict[str, Any] = self._memo  # type: ignore[attr-defined]
+        if key not in store:
+            store[key] = compute()
+        return store[key]
+
+    def with_floor(self, floor_height: float) -> CheckContext:
+        """The same trajectory on another floor, sharing every computed pass."""
+        new = replace(self, floor_height=float(floor_height))
+        for name in (
+            "data",
+            "_kinematics",
+            "_forward_differences",
+            "qvel",
+            "qacc",
+            "contact_site_ids",
+            "com",
+        ):
+            if name in self.__dict__:
+                new.__dict__[name] = self.__dict__[name]
+        object.__setattr__(new, "_memo", self._memo)  # type: ignore[attr-defined]
+        return new
 
     @property
     def num_frames(self) -> int:
@@ -107,25 +266,70 @@ class CheckContext:
     def data(self) -> mujoco.MjData:
         return mujoco.MjData(self.model)
 
+    # ------------------------------------------------------------------ the pass
+
     @cached_property
-    def _kinematics(self) -> dict[str, NDArray[np.float64]]:
-        m, d = self.model, self.data
+    def _kinematics(self) -> dict[str, Any]:
+        """The one per-frame Python loop: mj_kinematics + mj_collision, copied out."""
+        m = _collision_model(self.model)
+        d = mujoco.MjData(m)
         T = self.num_frames
-        out = {
+        out: dict[str, Any] = {
             "xpos": np.empty((T, m.nbody, 3)),
             "xmat": np.empty((T, m.nbody, 9)),
+            "xipos": np.empty((T, m.nbody, 3)),
             "geom_xpos": np.empty((T, m.ngeom, 3)),
             "geom_xmat": np.empty((T, m.ngeom, 9)),
             "site_xpos": np.empty((T, m.nsite, 3)),
         }
+        # MjData's arrays are views into one buffer: take the views once, so the loop
+        # body is two C calls and a few memcpy's.
+        qpos_v = d.qpos
+        pairs = [
+            (out["xpos"], d.xpos),
+            (out["xmat"], d.xmat),
+            (out["xipos"], d.xipos),
+            (out["geom_xpos"], d.geom_xpos),
+            (out["geom_xmat"], d.geom_xmat),
+            (out["site_xpos"], d.site_xpos),
+        ]
+        frames: list[int] = []
+        geoms: list[NDArray] = []
+        dists: list[NDArray] = []
+        poss: list[NDArray] = []
+        kin, col = mujoco.mj_kinematics, mujoco.mj_collision
+        q = self.qpos
         for t in range(T):
-            d.qpos[:] = self.qpos[t]
-            mujoco.mj_kinematics(m, d)
-            out["xpos"][t] = d.xpos
-            out["xmat"][t] = d.xmat
-            out["geom_xpos"][t] = d.geom_xpos
-            out["geom_xmat"][t] = d.geom_xmat
-            out["site_xpos"][t] = d.site_xpos
+            qpos_v[:] = q[t]
+            kin(m, d)
+            col(m, d)
+            for dst, src in pairs:
+                dst[t] = src
+            n = d.ncon
+            if n:
+                c = d.contact
+                frames.append(t)
+                frames.append(n)
+                geoms.append(c.geom.copy())
+                dists.append(c.dist.copy())
+                poss.append(c.pos.copy())
+        if frames:
+            fr = np.repeat(np.asarray(frames[0::2]), np.asarray(frames[1::2]))
+            geom = np.concatenate(geoms).astype(np.int64)
+            dist = np.concatenate(dists)
+            pos = np.concatenate(poss)
+        else:
+            fr = np.zeros(0, np.int64)
+            geom = np.zeros((0, 2), np.int64)
+            dist = np.zeros(0)
+            pos = np.zeros((0, 3))
+        body = self.model.geom_bodyid[geom].astype(np.int64).reshape(-1, 2)
+        # Explicit <pair>s bypass contype filtering: drop any that touch the world here.
+        keep = (dist < 0) & np.all(self.model.body_weldid[body] != 0, axis=1)
+        out["contacts"] = Contacts(fr[keep], geom[keep], body[keep], dist[keep], pos[keep])
+        for v in out.values():
+            if isinstance(v, np.ndarray):
+                v.setflags(write=False)
         return out
 
     @property
@@ -137,6 +341,11 @@ class CheckContext:
     def xmat(self) -> NDArray[np.float64]:
         """(T, nbody, 9) body frame rotation matrices, row-major."""
         return self._kinematics["xmat"]
+
+    @property
+    def xipos(self) -> NDArray[np.float64]:
+        """(T, nbody, 3) body centres of mass, world, m."""
+        return self._kinematics["xipos"]
 
     @property
     def geom_xpos(self) -> NDArray[np.float64]:
@@ -153,6 +362,24 @@ class CheckContext:
         """(T, nsite, 3) site positions, world, m."""
         return self._kinematics["site_xpos"]
 
+    @property
+    def contacts(self) -> Contacts:
+        """Body-body penetrations from ``mj_collision`` in the same pass (floor excluded)."""
+        return self._kinematics["contacts"]
+
+    @cached_property
+    def com(self) -> NDArray[np.float64]:
+        """(T, 3) whole-body centre of mass, world, m (mass-weighted ``xipos``; the mean
+        body position for a massless model)."""
+        mass = np.asarray(self.model.body_mass, dtype=np.float64).copy()
+        mass[0] = 0.0
+        total = float(mass.sum())
+        if total <= 0:
+            return self.xpos[:, 1:].mean(axis=1) if self.model.nbody > 1 else self.xpos[:, 0]
+        return np.einsum("tbk,b->tk", self.xipos, mass / total)
+
+    # ------------------------------------------------------------------ derivatives
+
     @cached_property
     def qvel(self) -> NDArray[np.float64]:
         """(T, nv) generalised velocities by central differences of qpos
@@ -162,10 +389,7 @@ class CheckContext:
         v = np.zeros((T, m.nv))
         if T < 2:
             return v
-        dt = 1.0 / self.fps
-        fwd = np.empty((T - 1, m.nv))
-        for t in range(T - 1):
-            mujoco.mj_differentiatePos(m, fwd[t], dt, self.qpos[t], self.qpos[t + 1])
+        fwd = self._forward_differences
         v[0] = fwd[0]
         v[-1] = fwd[-1]
         if T > 2:
@@ -180,14 +404,22 @@ class CheckContext:
         a = np.zeros((T, m.nv))
         if T < 3:
             return a
-        dt = 1.0 / self.fps
-        fwd = np.empty((T - 1, m.nv))
-        for t in range(T - 1):
-            mujoco.mj_differentiatePos(m, fwd[t], dt, self.qpos[t], self.qpos[t + 1])
+        fwd = self._forward_differences
         a[1:-1] = (fwd[1:] - fwd[:-1]) * self.fps
         a[0] = a[1]
         a[-1] = a[-2]
         return a
+
+    @cached_property
+    def _forward_differences(self) -> NDArray[np.float64]:
+        """(T-1, nv) (qpos[t+1] ⊖ qpos[t]) * fps."""
+        m = self.model
+        T = self.num_frames
+        dt = 1.0 / self.fps
+        fwd = np.empty((max(T - 1, 0), m.nv))
+        for t in range(T - 1):
+            mujoco.mj_differentiatePos(m, fwd[t], dt, self.qpos[t], self.qpos[t + 1])
+        return fwd
 
     @cached_property
     def contact_site_ids(self) -> NDArray[np.int64]:
