@@ -9,21 +9,21 @@ is named by a ``#name`` comment on its ``End Site`` line (or on the lines up to 
 ``{``), else ``<parent>_end``, ``<parent>_end1``, ... .
 
 Channels: any subset of ``X/Y/Zposition`` and ``X/Y/Zrotation`` in any order on any
-joint (0 to 6 channels). Rotation channels compose as *intrinsic* rotations in the
-listed order (``Zrotation Xrotation Yrotation`` → ``R = Rz @ Rx @ Ry``), in degrees; a
-missing rotation axis is a zero angle. Position channels *replace* the joint's
-``OFFSET`` as its local translation (a missing position axis keeps the offset's
-component). On the root they give ``Motion.root_pos``; on other joints they give
-``Motion.translations`` (Truebones Zoo files carry them on every joint). A root without
-position channels stays at its offset.
+joint (0 to 6 channels; a 1-channel ``Zrotation`` hinge is fine). Rotation channels
+compose as *intrinsic* rotations in the listed order (``Zrotation Xrotation Yrotation``
+→ ``R = Rz @ Rx @ Ry``), in degrees; a missing rotation axis is a zero angle. Position
+channels *replace* the joint's ``OFFSET`` as its local translation (a missing position
+axis keeps the offset's component). On the root they give ``Motion.root_pos``; on other
+joints they give ``Motion.translations`` (Truebones Zoo files carry them on every
+joint). A root without position channels stays at its offset.
 
 Units and axes: values are multiplied by ``scale`` (metres per file unit; guessed from
 the rest height with :func:`act_phys.units.guess_scale` when not given). A Y-up file
 (``up="Y"``, the default) is rotated into act-phys's Z-up world by conjugation with
-``C = units.Y_UP_TO_Z_UP``: offsets and translations become ``C @ o``, every local
-rotation ``C @ R @ C.T``. FK positions are therefore exactly ``C`` times the file-space
-FK, and zero angles still give the rest pose. Under ``C`` the file's X axis stays X, its
-Y becomes Z and its Z becomes −Y, so a rotation about the file's Z by θ is a rotation
+``C = units.Y_UP_TO_Z_UP``: offsets and translations become ``C @ o``, every local rotation
+``C @ R @ C.T``. FK positions are therefore exactly ``C`` times the file-space FK, and
+zero angles still give the rest pose. Under ``C`` the file's X axis stays X, its Y
+becomes Z and its Z becomes −Y, so a rotation about the file's Z by θ is a rotation
 about the world Y by −θ. :attr:`Skeleton.rotation_orders` records the order in the
 *converted* frame (letters Y↔Z swapped: file ``ZYX`` → ``YZX``); angles decomposed in
 that order carry the sign flip on the former Z angle. ``up="Z"`` applies no rotation.
@@ -36,12 +36,13 @@ skeleton's recorded scale, and writes each joint's rotation as Euler angles in i
 recorded order (``ZXY`` in the file frame for skeletons without orders). The root gets
 six channels; a non-root joint gets position channels when the motion's per-frame
 translations differ from its offset. Joints are written depth-first (children in index
-order), so a skeleton that is topologically but not depth-first sorted reads back with
-its joints permuted. Rest rotations (glTF rigs) are not representable in BVH: the full
-local rotations are written with the same offsets, so world positions are unchanged but
-the file's zero-angle pose is not the rig's bind pose. Joint names have whitespace and
-the characters ``{}#`` replaced by ``_``; an end-site name is written as a ``#name``
-comment only where the reader would not regenerate it.
+order; a joint's end sites after its child joints), so a skeleton that is topologically
+but not depth-first sorted reads back with its joints (and end sites) permuted. Rest
+rotations (glTF rigs) are not representable in BVH: the full local rotations are written
+with the same offsets, so world positions are unchanged but the file's zero-angle pose
+is not the rig's bind pose. Joint names have whitespace and the characters ``{}#``
+replaced by ``_``; an end-site name is written as a ``#name`` comment only where the
+reader would not regenerate it.
 """
 
 from __future__ import annotations
@@ -52,6 +53,7 @@ import re
 from collections import Counter
 from dataclasses import dataclass, field
 from decimal import Decimal, InvalidOperation
+from itertools import chain
 from pathlib import Path
 
 import numpy as np
@@ -272,6 +274,8 @@ def _parse_hierarchy(toks: _Tokens) -> tuple[list[_Joint], list[_Site]]:
                 line,
             )
     t = toks.peek()
+    if t is not None and t[0].upper() == "ROOT":
+        raise toks.error("a second ROOT: act-phys reads one skeleton per BVH file", t[1])
     if t is not None:
         raise toks.error(
             f"unexpected {t[0]!r} after the hierarchy closed (expected MOTION)",
@@ -439,17 +443,19 @@ def _parse_motion(
             path=path,
             line=rows[k][0],
         )
-    flat = [v for _, r in rows for v in r]
+    flat = list(chain.from_iterable(r for _, r in rows))
     try:
         data = np.array(flat, dtype=np.float64).reshape(n_frames, n_channels)
     except ValueError:
         # Slow path only to name the offending line and value.
-        for ln, r in rows:
-            for v in r:
+        for lineno, vals in rows:
+            for v in vals:
                 try:
                     float(v)
                 except ValueError:
-                    raise FormatError(f"expected a number, got {v!r}", path=path, line=ln) from None
+                    raise FormatError(
+                        f"expected a number, got {v!r}", path=path, line=lineno
+                    ) from None
         raise FormatError("MOTION values are not numbers", path=path, line=first + 1) from None
     finite = np.isfinite(data)
     if not finite.all():
@@ -559,8 +565,8 @@ def parse_bvh_text(
     site_names = _site_names([joints[p].name for p in site_parents], [s.name for s in sites])
     dup = [n for n, c in Counter(site_names).items() if c > 1]
     if dup:
-        s = sites[site_names.index(dup[0])]
-        raise FormatError(f"duplicate End Site name {dup[0]!r}", path=path, line=s.line)
+        second = sites[[k for k, n in enumerate(site_names) if n == dup[0]][1]]
+        raise FormatError(f"duplicate End Site name {dup[0]!r}", path=path, line=second.line)
 
     names = tuple(j.name for j in joints)
     parents = np.array([j.parent for j in joints], dtype=np.int64)
@@ -684,23 +690,44 @@ def format_bvh(
         taken.add(c)
         names.append(c)
 
-    # End-site comments only where the reader's default naming would differ.
+    # End sites in the order the reader will meet them: a joint's sites are written after
+    # its child joints (the usual layout, leaves only), so joints in post-order.
     sites = list(sk.end_sites)
-    explicit: list[str | None] = [None] * len(sites)
-    while True:
-        got = _site_names([names[e.parent] for e in sites], explicit)
-        wrong = [
-            i
-            for i, (g, e) in enumerate(zip(got, sites, strict=True))
-            if g != e.name and explicit[i] is None
-        ]
-        if not wrong:
-            break
-        for i in wrong:
-            explicit[i] = " ".join(sites[i].name.split()) or sites[i].name
     sites_of: list[list[int]] = [[] for _ in range(J)]
     for i, e in enumerate(sites):
         sites_of[e.parent].append(i)
+    post: list[int] = []
+    todo = [0]
+    while todo:
+        j = todo.pop()
+        if j < 0:
+            post.append(-1 - j)
+            continue
+        todo.append(-1 - j)
+        todo.extend(reversed(sk.children[j]))
+    file_sites = [i for j in post for i in sites_of[j]]
+    # A #name comment only where the reader's default naming would not give the name:
+    # names that are not <parent>_end<k> need one; then comment the first mismatch and
+    # re-simulate, since an explicit name shifts the defaults after it.
+    explicit: dict[int, str] = {}
+    for i in file_sites:
+        if not re.fullmatch(re.escape(names[sites[i].parent]) + r"_end\d*", sites[i].name):
+            explicit[i] = sites[i].name
+    while True:
+        got = _site_names(
+            [names[sites[i].parent] for i in file_sites], [explicit.get(i) for i in file_sites]
+        )
+        wrong = [
+            i
+            for i, g in zip(file_sites, got, strict=True)
+            if g != sites[i].name and i not in explicit
+        ]
+        if not wrong:
+            break
+        explicit[wrong[0]] = sites[wrong[0]].name
+    for i, n in explicit.items():
+        # A comment is one line, read back stripped.
+        explicit[i] = " ".join(n.split()) or n
 
     f = f"{{:.{precision}f}}"
 
@@ -715,6 +742,12 @@ def format_bvh(
         j, d = stack.pop()
         ind = "\t" * d
         if j < 0:
+            for i in sites_of[-1 - j]:
+                comment = f" #{explicit[i]}" if i in explicit else ""
+                out.append(f"{ind}\tEnd Site{comment}")
+                out.append(f"{ind}\t{{")
+                out.append(f"{ind}\t\tOFFSET {vec(sites[i].offset @ Ct.T / s)}")
+                out.append(f"{ind}\t}}")
             out.append(f"{ind}}}")
             continue
         out.append(f"{ind}{'ROOT' if j == 0 else 'JOINT'} {names[j]}")
@@ -731,12 +764,6 @@ def format_bvh(
         else:
             out.append(f"{ind}\tCHANNELS 3 {rot}")
         columns.append(angles[:, j])
-        for i in sites_of[j]:
-            comment = "" if explicit[i] is None else f" #{explicit[i]}"
-            out.append(f"{ind}\tEnd Site{comment}")
-            out.append(f"{ind}\t{{")
-            out.append(f"{ind}\t\tOFFSET {vec(sites[i].offset @ Ct.T / s)}")
-            out.append(f"{ind}\t}}")
         stack.append((-1 - j, d))
         stack.extend((c, d + 1) for c in reversed(sk.children[j]))
     # Columns were appended in visiting order, which is the file's joint order.
