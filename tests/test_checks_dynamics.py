@@ -310,3 +310,21 @@ def test_bad_input():
         dynamics.run(ctx, contact_bodies=[7])
     with pytest.raises(InputError, match="mu"):
         dynamics.run(ctx, mu=-1)
+
+
+def test_support_distance_vectorised_matches_hull():
+    # triangle-cover + segment distances (vectorised) against the monotone-chain hull
+    rng = np.random.default_rng(5)
+    T, B = 300, 6
+    pts = rng.normal(size=(T, B, 2))
+    on = rng.random((T, B)) < 0.5
+    c = rng.normal(size=(T, 2)) * 1.5
+    got = dynamics.support_distance(pts, on, c)
+    for t in range(T):
+        if not on[t].any():
+            assert np.isnan(got[t])
+        else:
+            assert got[t] == pytest.approx(
+                dynamics.distance_outside_hull(pts[t, on[t]], c[t]), abs=1e-12
+            )
+    assert np.sum(got == 0) > 20 and np.sum(got > 0) > 100  # both cases exercised

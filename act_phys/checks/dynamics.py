@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Sequence
+from itertools import combinations
 
 import mujoco
 import numpy as np
@@ -70,6 +71,8 @@ __all__ = [
     "distance_outside_hull",
     "lowest_geom_points",
     "run",
+    "solve_grf",
+    "support_distance",
 ]
 
 NAME = "dynamics"
@@ -246,6 +249,105 @@ def _hull(P: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.array(lower[:-1] + upper[:-1])
 
 
+def _patterns(on: NDArray[np.bool_]) -> list[tuple[NDArray[np.int64], NDArray[np.int64]]]:
+    """Frames grouped by which bodies are in contact: [(frames, bodies)], none empty."""
+    rows = np.flatnonzero(on.any(axis=1))
+    if rows.size == 0:
+        return []
+    keys, inv = np.unique(on[rows], axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    return [(rows[inv == i], np.flatnonzero(k)) for i, k in enumerate(keys)]
+
+
+def solve_grf(
+    F: NDArray[np.float64],
+    tau: NDArray[np.float64],
+    r: NDArray[np.float64],
+    on: NDArray[np.bool_],
+    edges: NDArray[np.float64],
+    scale: float,
+) -> NDArray[np.float64]:
+    """(T, B, 3) ground reaction forces that best explain the needed wrench, N.
+
+    Per frame, non-negative multipliers of the friction-pyramid ``edges`` (E, 3) at the
+    in-contact points minimise ``|F - sum f|^2 + |(tau - sum r x f) / (W l)|^2`` with
+    ``W =`` :data:`FORCE_PRIORITY` and ``l`` the larger of ``scale`` and the frame's
+    longest in-contact lever arm (see the module doc).
+
+    Parameters
+    ----------
+    F, tau : (T, 3) needed force (N) and torque about the centre of mass (N·m), world.
+    r : (T, B, 3) contact points relative to the centre of mass, m.
+    on : (T, B) bool, which points touch the ground.
+    """
+    T, B = on.shape
+    E = edges.shape[0]
+    grf = np.zeros((T, B, 3))
+    arm = np.where(on, np.linalg.norm(r, axis=2), 0.0)
+    w = 1.0 / (np.maximum(scale, arm.max(axis=1, initial=0.0)) * FORCE_PRIORITY)  # (T,)
+    # Frames that share a contact set share the force rows; build their systems at once
+    # and leave only the small NNLS solves in the loop.
+    for frames, sel in _patterns(on):
+        n = sel.size
+        Tg = frames.size
+        mom = np.cross(r[frames][:, sel, None, :], edges[None, None])  # (Tg, n, E, 3)
+        A = np.empty((Tg, 6, n * E))
+        A[:, :3] = np.tile(edges.T, n)[None]
+        A[:, 3:] = mom.reshape(Tg, n * E, 3).transpose(0, 2, 1) * w[frames, None, None]
+        b = np.concatenate([F[frames], tau[frames] * w[frames, None]], axis=1)
+        lam = np.empty((Tg, n * E))
+        for i in range(Tg):
+            lam[i] = nnls(A[i], b[i])[0]
+        grf[frames[:, None], sel[None, :]] = lam.reshape(Tg, n, E) @ edges
+    return grf
+
+
+def support_distance(
+    points: NDArray[np.float64], on: NDArray[np.bool_], c: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """(T,) distance of ``c`` (T, 2) outside the convex hull of the in-contact ``points``
+    (T, B, 2), in the units of the input; NaN in frames with no point in contact.
+
+    Vectorised over the frames sharing a contact set: the point is inside the hull when
+    it is inside a triangle of three of the points (Carathéodory), and otherwise its
+    distance to the hull is its distance to the nearest segment between two points
+    (every hull edge is such a segment, and the others lie inside the hull).
+    """
+    T = on.shape[0]
+    out = np.full(T, np.nan)
+    for frames, sel in _patterns(on):
+        P = points[frames][:, sel]  # (Tg, n, 2)
+        q = c[frames]
+        n = sel.size
+        if n == 1:
+            out[frames] = np.linalg.norm(q - P[:, 0], axis=1)
+            continue
+        if n > 12:  # too many triangles: hull per frame
+            for i, t in enumerate(frames):
+                out[t] = distance_outside_hull(P[i], q[i])
+            continue
+        i, j = np.triu_indices(n, 1)
+        a, ab = P[:, i], P[:, j] - P[:, i]  # (Tg, npairs, 2)
+        s = np.einsum("tpk,tpk->tp", q[:, None] - a, ab)
+        s = np.clip(s / np.maximum(np.einsum("tpk,tpk->tp", ab, ab), 1e-300), 0.0, 1.0)
+        d = np.linalg.norm(q[:, None] - a - s[..., None] * ab, axis=2).min(axis=1)
+        if n >= 3:
+            tri = np.array(list(combinations(range(n), 3)))
+            v0, v1, v2 = P[:, tri[:, 0]], P[:, tri[:, 1]], P[:, tri[:, 2]]
+            q3 = q[:, None]
+            c0 = _cross2(v1 - v0, q3 - v0)
+            c1 = _cross2(v2 - v1, q3 - v1)
+            c2 = _cross2(v0 - v2, q3 - v2)
+            inside = ((c0 >= 0) & (c1 >= 0) & (c2 >= 0)) | ((c0 <= 0) & (c1 <= 0) & (c2 <= 0))
+            d = np.where(inside.any(axis=1), 0.0, d)
+        out[frames] = d
+    return out
+
+
+def _cross2(u: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
+    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+
 # ---------------------------------------------------------------------------- the check
 
 
@@ -403,42 +505,17 @@ def run(
 
     # Ground reaction forces by NNLS on the frames with contact ----------------------
     edges = cone_edges_world(mu, cone_edges)  # (E, 3)
-    E = edges.shape[0]
-    grf = np.zeros((T, B, 3))
-    explained_f = np.zeros((T, 3))
-    explained_t = np.zeros((T, 3))
-    r = pts - com[:, None, :]  # (T, B, 3)
-    # torque rows in newtons: divided by a length no smaller than any lever arm of the
-    # frame, so that FORCE_PRIORITY really puts the force first whatever the scale
-    lever = np.maximum(L, np.linalg.norm(r, axis=2).max(axis=1, initial=0.0))
-    # (T, B, E, 3) torque about c of each unit edge force
-    mom = np.cross(r[:, :, None, :], edges[None, None, :, :])
-    A_full = np.empty((6, B * E))
-    for t in np.flatnonzero(on.any(axis=1)):
-        sel = np.flatnonzero(on[t])
-        n = sel.size * E
-        A = A_full[:, :n]
-        A[:3] = np.tile(edges.T, sel.size)
-        w_t = 1.0 / (lever[t] * FORCE_PRIORITY)
-        A[3:] = mom[t, sel].reshape(n, 3).T * w_t
-        b = np.concatenate([F[t], tau[t] * w_t])
-        lam, _ = nnls(A, b)
-        f_b = lam.reshape(sel.size, E) @ edges  # (nsel, 3)
-        grf[t, sel] = f_b
-        explained_f[t] = f_b.sum(axis=0)
-        explained_t[t] = np.cross(r[t, sel], f_b).sum(axis=0)
-
-    res_f = F - explained_f
-    res_t = tau - explained_t
+    r = pts - com[:, None, :]  # (T, B, 3) lever arms about the centre of mass
+    grf = solve_grf(F, tau, r, on, edges, L)
+    res_f = F - grf.sum(axis=1)
+    res_t = tau - np.cross(r, grf).sum(axis=1)
     weight = mass * g
     fr = np.linalg.norm(res_f, axis=1) / weight
     tr = np.linalg.norm(res_t, axis=1) / (weight * L)
 
     # Centre of mass against the support polygon ----------------------------------------
     support = on.any(axis=1)
-    outside = np.full(T, np.nan)
-    for t in np.flatnonzero(support):
-        outside[t] = 1000.0 * distance_outside_hull(pts[t, on[t], :2], com[t, :2])
+    outside = 1000.0 * support_distance(pts[:, :, :2], on, com[:, :2])
     ns = int(support.sum())
     out_s = outside[support]
 
