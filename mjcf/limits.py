@@ -685,7 +685,7 @@ def resolve_limits(
     """The limits a builder should apply for a ``--limits`` value.
 
     ``"none"``/``None`` → ``None`` (all joints free); ``"auto"`` → inferred from
-    ``motions``; a ``.toml`` path → that file's overrides merged onto inferred limits
+    ``motions`` (``None`` when there are none); a ``.toml`` path → that file's overrides merged onto inferred limits
     (inferred with the file's ``margin_deg``/``min_range_deg``; with ``auto = false``
     or no motions, only the listed joints are limited); a :class:`JointLimits` is
     returned after checking its joint names against ``skeleton``.
@@ -699,9 +699,8 @@ def resolve_limits(
         raise InputError(f"joint_type must be one of {JOINT_TYPES}, got {joint_type!r}")
     ms = [motions] if isinstance(motions, Motion) else list(motions)
     if isinstance(spec, str) and spec.lower() == "auto":
-        if not ms:
-            raise InputError("--limits auto needs at least one reference motion")
-        return infer_limits(skeleton, ms, joint_type=joint_type)
+        # Without reference motions there is nothing to infer from: joints stay free.
+        return infer_limits(skeleton, ms, joint_type=joint_type) if ms else None
     path = Path(spec)
     if path.suffix.lower() != ".toml":
         raise InputError(f"limits must be 'auto', 'none' or a .toml file, got {str(spec)!r}")

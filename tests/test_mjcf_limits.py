@@ -237,6 +237,7 @@ def test_overrides_merge_onto_inferred(tmp_path):
     only = resolve_limits(skel, motions, f, joint_type="ball")
     assert dict(only.ball) == {"LeftKnee": pytest.approx(math.radians(30))}
     assert resolve_limits(skel, motions, "none") is None
+    assert resolve_limits(skel, [], "auto") is None
     assert resolve_limits(skel, motions, "auto").ball.keys() == auto.hinge.keys()
 
 
