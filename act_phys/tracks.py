@@ -469,12 +469,12 @@ class SkinPrior:
         error ``sum_t v_tk |sum_s w_ks (R_j(t) a_ks + p_j(t)) - x_k(t)|^2`` jointly over
         all of the track's joints. With one joint this is closed form: the weighted mean
         of the track point expressed in that joint's frame. With several joints the
-        problem is rank-deficient when the joints never move relative to each other
-        (only the blend is observed); there the solution is taken closest to each
-        joint's own frame-averaged local point (the minimum-norm correction, singular
-        values of the normal matrix below ``rcond`` times the largest are dropped), so
-        the fit stays exact in every direction the motion excites and sensible in the
-        others.
+        problem is rank-deficient in directions the motion never excites (joints that
+        never move relative to each other; a shift along a fixed hinge axis). There the
+        solution is taken closest to each joint's own frame-averaged local point (the
+        minimum-norm correction; singular values of the normal matrix below ``rcond``
+        times the largest are dropped), so the fit stays exact in every direction the
+        motion excites and sensible in the others.
 
         Tracks that are never observed (or invalid) keep their current anchors, or
         zeros when the prior has none.
