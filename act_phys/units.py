@@ -45,10 +45,13 @@ def guess_scale(
 ) -> tuple[float, str]:
     """Guess metres-per-unit from a rest height given in source units.
 
-    Picks the known unit that brings the height closest (in log scale) to 1 m, the
-    middle of the range of animated characters (a fox 0.4 m, a human 1.7 m, a dragon
-    several metres). A skeleton with CMU's joint names (``LHipJoint``, ``LowerBack``)
-    and a height between 20 and 60 units is taken to be in CMU units. Returns
+    Takes the first of metres, centimetres and millimetres (the units DCC tools and
+    capture systems export in, in that order of likelihood) that puts the height
+    between 0.1 m and 10 m — the range of animated characters from a small bird to a
+    dragon — and otherwise the unit that brings it closest to 1 m in log scale. Inches
+    are never guessed: a 40 cm fox in centimetres would pass for 1 m in inches. A
+    skeleton with CMU's joint names (``LHipJoint``, ``LowerBack``) and a height between
+    20 and 60 units is taken to be in CMU units (1/0.45 inch). Returns
     ``(scale, unit_name)``; callers must let the user override it.
     """
     if not np.isfinite(height) or height <= 0:
@@ -56,6 +59,9 @@ def guess_scale(
     name_set = set(names)
     if {"LHipJoint", "LowerBack"} <= name_set and 20.0 <= height <= 60.0:
         return UNITS["cmu"], "cmu"
-    pool = candidates or ("m", "cm", "mm", "in")
+    pool = candidates or ("m", "cm", "mm")
+    for u in pool:
+        if 0.1 <= height * UNITS[u] <= 10.0:
+            return UNITS[u], u
     best = min(pool, key=lambda u: abs(np.log(height * UNITS[u])))
     return UNITS[best], best
