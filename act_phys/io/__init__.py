@@ -79,6 +79,12 @@ def load(
     if fmt == "anytop":
         from act_phys.io.anytop import read_anytop
 
+        # Feature units are metres unless told (AnyTop's own scale has no unit);
+        # AnyTop's frame rate is 20 unless told.
+        if scale is not None:
+            options.setdefault("scale", scale)
+        if fps is not None:
+            options.setdefault("fps", fps)
         return read_anytop(p, **options)
     from act_phys.io.npz import read_motion_npz
 
@@ -102,7 +108,8 @@ def load_asset(
 
 
 def save(motion: Motion, path: str | os.PathLike[str], **options: Any) -> Path:
-    """Write ``motion`` by extension (``.bvh`` or ``.npz``); returns the path written."""
+    """Write ``motion`` by extension (``.bvh``, ``.npz``, or ``.npy`` AnyTop features with
+    their ``cond.npy`` beside); returns the path written."""
     p = Path(path)
     suffix = p.suffix.lower()
     if suffix == ".bvh":
@@ -113,6 +120,10 @@ def save(motion: Motion, path: str | os.PathLike[str], **options: Any) -> Path:
         from act_phys.io.npz import write_motion_npz
 
         write_motion_npz(motion, p, **options)
+    elif suffix == ".npy":
+        from act_phys.io.anytop import write_anytop
+
+        write_anytop(motion, p, **options)
     else:
-        raise FormatError(f"cannot write {suffix!r}; use .bvh or .npz", path=p)
+        raise FormatError(f"cannot write {suffix!r}; use .bvh, .npz or .npy", path=p)
     return p

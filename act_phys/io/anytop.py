@@ -131,6 +131,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from act_phys._atomic import atomic_path
 from act_phys.errors import FormatError, InputError, MotionError
+from act_phys.io.positions import fit_rotations
 from act_phys.motion import Motion
 from act_phys.rotations import matrix_to_quat, matrix_to_sixd, sixd_to_matrix
 from act_phys.skeleton import Skeleton, SourceInfo
@@ -380,35 +381,43 @@ def _side(name: str) -> tuple[str | None, tuple[str, ...]]:
 def guess_face_joints(skeleton: Skeleton) -> tuple[int, int, int, int] | None:
     """Face joints (r_hip, l_hip, r_shoulder, l_shoulder) guessed from names.
 
-    Candidates are mirrored left/right pairs (names equal once a ``L``/``Left``/``R``/
-    ``Right`` token is removed) of sibling limb roots (children of a joint with two or
-    more children). Pairs at the top of leg chains come first, then the others by depth
-    and index; the first two pairs are used, or the one pair twice (as AnyTop does for
-    snakes). ``None`` when no pair exists.
+    Candidates are mirrored left/right pairs: joints at the same depth whose names are
+    equal once a ``L``/``Left``/``R``/``Right`` token is removed (``LeftUpLeg`` /
+    ``RightUpLeg``, ``thigh.L`` / ``thigh.R``), at least 5 % of the character's scale
+    apart in the rest pose (coincident pairs such as CMU's hip joints give no
+    direction). Pairs on leg chains rank first, then shallower and lower-index ones.
+    The best pair is the "hips"; the best pair on other limbs (neither joint an
+    ancestor or descendant of the first pair's) the "shoulders"; with only one pair it
+    is used twice, as AnyTop does for snakes. ``None`` when no pair exists.
     """
-    ch = skeleton.children
-    limb_roots = {c for j, cs in enumerate(ch) if len(cs) >= 2 for c in cs}
-    leg_tops = {chain[1] for chain in skeleton.legs if len(chain) > 1}
-    sides: dict[tuple[int, tuple[str, ...]], dict[str, int]] = {}
-    for j in sorted(limb_roots):
-        s, key = _side(skeleton.names[j])
-        if s is None:
-            continue
-        slot = sides.setdefault((int(skeleton.parents[j]), key), {})
-        slot.setdefault(s, j)
-    pairs = [(d["R"], d["L"]) for d in sides.values() if "L" in d and "R" in d]
+    rest = skeleton.rest_positions
+    depth = skeleton.depth
+    groups: dict[tuple[tuple[str, ...], int], dict[str, int]] = {}
+    for j, n in enumerate(skeleton.names):
+        side, key = _side(n)
+        if side is not None:
+            groups.setdefault((key, int(depth[j])), {}).setdefault(side, j)
+    min_gap = 0.05 * skeleton.scale
+    pairs = [
+        (g["R"], g["L"])
+        for g in groups.values()
+        if "L" in g and "R" in g and np.linalg.norm(rest[g["R"]] - rest[g["L"]]) > min_gap
+    ]
     if not pairs:
         return None
-    depth = skeleton.depth
+    on_leg = {j for chain in skeleton.legs for j in chain[1:]}
     pairs.sort(
-        key=lambda rl: (
-            not (rl[0] in leg_tops and rl[1] in leg_tops),
-            int(depth[rl[0]]),
-            min(rl),
-        )
+        key=lambda rl: (not (rl[0] in on_leg and rl[1] in on_leg), int(depth[rl[0]]), min(rl))
     )
     a = pairs[0]
-    b = pairs[1] if len(pairs) > 1 else pairs[0]
+    lineage = set(a)
+    for j in a:
+        lineage.update(skeleton.ancestors(j))
+    below = set()
+    for j in range(skeleton.num_joints):
+        if any(x in a for x in skeleton.ancestors(j)):
+            below.add(j)
+    b = next((rl for rl in pairs[1:] if not (set(rl) & (lineage | below))), a)
     return (a[0], a[1], b[0], b[1])
 
 
@@ -551,12 +560,17 @@ def _features(
     contacts: ArrayLike | None,
     canonicalize: bool,
     drop_last: bool,
+    translations: str = "keep",
 ) -> tuple[Array, Array]:
     """(data (N, J, 13), placement (4, 4)) for ``motion``."""
     sk = motion.skeleton
     T, J = motion.num_frames, sk.num_joints
     if T < 2:
         raise MotionError(f"AnyTop features need at least 2 frames (velocities), got {T}")
+    if translations not in ("keep", "drop"):
+        raise InputError(f"translations must be 'keep' or 'drop', got {translations!r}")
+    if translations == "drop" and motion.translations is not None:
+        motion = motion.replace(translations=None)
     Gz, pz = motion.fk()
     p = (pz @ _A.T) / opt.scale
     G = _A @ Gz @ _A.T
@@ -622,6 +636,7 @@ def encode(
     scale: float = 1.0,
     canonicalize: bool = False,
     drop_last: bool = True,
+    translations: str = "keep",
     height_thresh: float | None = None,
     vel_thresh: float | None = None,
     object_type: str = "",
@@ -631,9 +646,7 @@ def encode(
     Parameters
     ----------
     motion : Motion
-        At least 2 frames. Per-frame local translations (BVH position channels) are
-        honoured in the positions and velocities; the rotation slots alone cannot carry
-        them (decode from positions for such clips).
+        At least 2 frames.
     contacts : (T, J) or (T − 1, J) float, optional
         Contact labels in [0, 1] to store instead of computing them; a (T, J) array is
         shifted by one frame (feature frame t holds frame t + 1's contact).
@@ -654,6 +667,13 @@ def encode(
     drop_last : bool
         Drop the last frame as AnyTop does (N = T − 1); otherwise keep it, repeating the
         last velocity and contact.
+    translations : "keep" or "drop"
+        Per-frame local translations (glTF translation channels, BVH position channels
+        on non-root joints) cannot be stored in the rotation slots. ``"keep"`` computes
+        positions, velocities and contacts from the full motion (decode them with
+        ``decode(from_="positions", translations=True)``); ``"drop"`` encodes the motion
+        without them, as AnyTop's data preparation does (``get_hml_aligned_anim`` puts
+        every non-root joint at its T-pose offset).
     height_thresh, vel_thresh : float, optional
         Contact thresholds in feature units (height) and squared feature units per
         frame (displacement); default AnyTop's, rescaled (module docstring).
@@ -673,7 +693,12 @@ def encode(
         vel_thresh=vel_thresh,
     )
     data, placement = _features(
-        motion, opt, contacts=contacts, canonicalize=canonicalize, drop_last=drop_last
+        motion,
+        opt,
+        contacts=contacts,
+        canonicalize=canonicalize,
+        drop_last=drop_last,
+        translations=translations,
     )
     if cond is None:
         cond = _make_cond(sk, [data], opt, object_type=object_type, fps=motion.fps)
@@ -781,6 +806,7 @@ def make_cond(
     chain_policy: str = "h_first",
     max_path_len: float = MAX_PATH_LEN,
     canonicalize: bool = False,
+    translations: str = "keep",
     height_thresh: float | None = None,
     vel_thresh: float | None = None,
 ) -> dict[str, Any]:
@@ -817,7 +843,15 @@ def make_cond(
             height_thresh=height_thresh,
             vel_thresh=vel_thresh,
         )
-        datas.append(_features(m, o, contacts=None, canonicalize=canonicalize, drop_last=True)[0])
+        feats, _ = _features(
+            m,
+            o,
+            contacts=None,
+            canonicalize=canonicalize,
+            drop_last=True,
+            translations=translations,
+        )
+        datas.append(feats)
     return _make_cond(
         skeleton,
         datas,
@@ -877,6 +911,7 @@ def decode(
     skeleton: Skeleton | None = None,
     scale: float | None = None,
     twist: str = "rest",
+    translations: bool = False,
 ) -> Motion:
     """A :class:`Motion` (Z-up, metres) from AnyTop/ACT features.
 
@@ -899,8 +934,11 @@ def decode(
         Features' source skeleton, else :func:`skeleton_from_cond`.
     scale : float, optional
         Metres per feature unit (default the Features', else 1).
-    twist : str
-        Passed to :func:`act_phys.io.positions.fit_rotations` for ``from_="positions"``.
+    twist, translations
+        Passed to :func:`act_phys.io.positions.fit_rotations` for ``from_="positions"``;
+        ``translations=True`` reproduces the position slots exactly even where bone
+        lengths vary (clips with translation channels encoded with
+        ``translations="keep"``).
     """
     placement = np.eye(4)
     if isinstance(features, Features):
@@ -940,10 +978,8 @@ def decode(
         pos[:, :, 2] += root[:, None, 2]
         pos[:, 0] = root
         world = (pos @ Pr.T + Pt) * scale
-        from act_phys.io.positions import fit_rotations
-
-        root_z, quats = fit_rotations(world @ _A, sk, twist=twist)
-        return Motion(sk, fps, root_z, quats, name="anytop")
+        root_z, quats, trans = fit_rotations(world @ _A, sk, twist=twist, translations=translations)
+        return Motion(sk, fps, root_z, quats, trans, name="anytop")
 
     mats = sixd_to_matrix(data[:, :, 3:9])
     L_rel = np.broadcast_to(np.eye(3), (N, J, 3, 3)).copy()

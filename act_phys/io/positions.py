@@ -153,13 +153,20 @@ def _collinear(dirs: Array) -> bool:
 
 
 def fit_rotations(
-    positions: ArrayLike, skeleton: Skeleton, *, twist: str = "rest"
-) -> tuple[Array, Array]:
-    """Root positions (T, 3) and local rotations (T, J, 4, wxyz) fitting ``positions``.
+    positions: ArrayLike,
+    skeleton: Skeleton,
+    *,
+    twist: str = "rest",
+    translations: bool = False,
+) -> tuple[Array, Array, Array | None]:
+    """Root positions (T, 3), local rotations (T, J, 4, wxyz) and, with
+    ``translations``, per-frame local translations (T, J, 3) fitting ``positions``.
 
     ``positions`` (T, J, 3) are world positions in metres, Z-up, in ``skeleton``'s
-    joint order. See the module docstring for the method. This is the core of
-    :func:`fit_positions`, for callers that already hold a :class:`Skeleton`.
+    joint order. See the module docstring for the method. With ``translations`` every
+    joint also gets the local translation that puts it exactly on its target (bones
+    may then stretch, as glTF translation channels do); the rotations are the same fit.
+    This is the core of :func:`fit_positions`, for callers that hold a :class:`Skeleton`.
     """
     if twist not in ("rest", "carry"):
         raise InputError(f"twist must be 'rest' or 'carry', got {twist!r}")
@@ -201,11 +208,20 @@ def fit_rotations(
         else:
             G[:, j] = ref
         for c in skeleton.children[j]:
-            P[:, c] = P[:, j] + G[:, j] @ offs[c]
+            if translations:
+                P[:, c] = pos[:, c]
+            else:
+                P[:, c] = P[:, j] + G[:, j] @ offs[c]
     L = np.empty_like(G)
     L[:, 0] = G[:, 0]
     L[:, 1:] = np.swapaxes(G[:, parents[1:]], -1, -2) @ G[:, 1:]
-    return P[:, 0].copy(), matrix_to_quat(L)
+    trans = None
+    if translations:
+        trans = np.zeros((T, J, 3))
+        trans[:, 0] = pos[:, 0]
+        d = pos[:, 1:] - pos[:, parents[1:]]
+        trans[:, 1:] = np.einsum("tjba,tjb->tja", G[:, parents[1:]], d)
+    return P[:, 0].copy(), matrix_to_quat(L), trans
 
 
 def _carry(G_parent: Array | None, R_rest: Array, o: Array, d: Array) -> Array:
@@ -270,6 +286,7 @@ def fit_positions(
     up: str = "Z",
     scale: float = 1.0,
     twist: str = "rest",
+    translations: bool = False,
     name: str = "",
 ) -> PositionFit:
     """Fit a :class:`Motion` to joint positions.
@@ -300,6 +317,9 @@ def fit_positions(
         Metres per source unit.
     twist : "rest" or "carry"
         How single-child joints resolve the unobservable twist (module docstring).
+    translations : bool
+        Also store per-frame local translations so every joint lands exactly on its
+        target (for sources whose bones change length, e.g. glTF translation channels).
     name : str
         Clip name of the result.
 
@@ -355,8 +375,8 @@ def fit_positions(
             offs = ((o @ R_axes.T) * scale)[order]
         sk = Skeleton(tmp.names, tmp.parents, offs, source=source)
 
-    root, quats = fit_rotations(pos, sk, twist=twist)
-    motion = Motion(sk, fps, root, quats, name=name)
+    root, quats, trans = fit_rotations(pos, sk, twist=twist, translations=translations)
+    motion = Motion(sk, fps, root, quats, trans, name=name)
     err = np.linalg.norm(motion.positions() - pos, axis=-1)
     return PositionFit(
         motion=motion,
