@@ -309,16 +309,41 @@ def _read_motion(a: _Archive) -> Motion:
         )
 
     skeleton = a.build("skeleton", make_skeleton)
-    return a.build(
+    _keep_exact(skeleton, "rest_rotations", a.get("skeleton_rest_rotations", optional=True))
+    rotations = a.get("rotations", kind="f")
+    motion = a.build(
         "motion",
         Motion,
         skeleton,
         float(a.scalar("fps", "f")),
         a.get("root_pos", kind="f"),
-        a.get("rotations", kind="f"),
+        rotations,
         a.get("translations", kind="f", optional=True),
         str(a.scalar("name", "U")),
     )
+    _keep_exact(motion, "rotations", rotations)
+    return motion
+
+
+def _keep_exact(obj: object, name: str, stored: NDArray | None) -> None:
+    """Keep stored unit quaternions bit for bit.
+
+    Skeleton and Motion renormalise quaternions on construction, and dividing a unit
+    quaternion by its computed norm can move its last bit. Quaternions written from a
+    Motion are unit already, so when the validated array differs from the stored one
+    by rounding only, the stored array is kept: a write → read round trip is exact.
+    """
+    if stored is None:
+        return
+    current = getattr(obj, name)
+    stored = np.asarray(stored, dtype=np.float64)
+    if current is None or current.shape != stored.shape or current is stored:
+        return
+    if np.all(np.abs(current - stored) <= 4 * np.finfo(np.float64).eps):
+        kept = np.array(stored)
+        kept.setflags(write=False)
+        # Frozen dataclass: the validated field is swapped for an equal-to-rounding copy.
+        object.__setattr__(obj, name, kept)
 
 
 def write_motion_npz(
