@@ -81,7 +81,12 @@ def test_standing_over_contact_is_explained():
     m = ball_model()
     q = still(m)
     body = m.body("ball").id
-    r = dynamics.run(CheckContext(m, q, 30.0), contact_bodies=[body], in_contact=np.ones((12, 1)))
+    r = dynamics.run(
+        CheckContext(m, q, 30.0),
+        contact_bodies=[body],
+        in_contact=np.ones((12, 1)),
+        point_source="site",
+    )
     assert r.summary["residual_force_ratio_max"] < 1e-9
     assert r.summary["residual_torque_ratio_max"] < 1e-9
     np.testing.assert_allclose(r.series["grf"][:, 0], [[0, 0, M_BODY * G]] * 12, atol=1e-9)
@@ -113,7 +118,9 @@ def test_offset_contact_leaves_analytic_torque(offset):
     m = ball_model(offset=offset)
     q = still(m)
     ctx = CheckContext(m, q, 30.0)
-    r = dynamics.run(ctx, contact_bodies=[1], in_contact=np.ones((12, 1), bool))
+    r = dynamics.run(
+        ctx, contact_bodies=[1], in_contact=np.ones((12, 1), bool), point_source="site"
+    )
     tau = r.series["residual_torque"]
     # gravity's moment about the contact point is m g d about -y; its complement remains
     np.testing.assert_allclose(np.linalg.norm(tau, axis=1), M_BODY * G * offset, rtol=1e-6)
@@ -125,7 +132,12 @@ def test_offset_contact_leaves_analytic_torque(offset):
 def test_hovering_needs_full_weight():
     m = ball_model()
     q = still(m)
-    r = dynamics.run(CheckContext(m, q, 30.0), contact_bodies=[1], in_contact=np.zeros((12, 1)))
+    r = dynamics.run(
+        CheckContext(m, q, 30.0),
+        contact_bodies=[1],
+        in_contact=np.zeros((12, 1)),
+        point_source="site",
+    )
     np.testing.assert_allclose(r.series["residual_force_ratio"], 1.0, rtol=1e-12)
     np.testing.assert_allclose(r.series["residual_force"], [[0, 0, M_BODY * G]] * 12, rtol=1e-12)
     assert r.summary["residual_torque_ratio_max"] < 1e-12
@@ -140,7 +152,11 @@ def sliding(a: float, heading: float = 0.0, T: int = 20, fps: float = 30.0):
     q[:, 0] = 0.5 * a * t**2 * np.cos(heading)
     q[:, 1] = 0.5 * a * t**2 * np.sin(heading)
     return dynamics.run(
-        CheckContext(m, q, fps), contact_bodies=[1], in_contact=np.ones((T, 1)), mu=0.8
+        CheckContext(m, q, fps),
+        contact_bodies=[1],
+        in_contact=np.ones((T, 1)),
+        mu=0.8,
+        point_source="site",
     )
 
 
@@ -310,6 +326,11 @@ def test_bad_input():
         dynamics.run(ctx, contact_bodies=[7])
     with pytest.raises(InputError, match="mu"):
         dynamics.run(ctx, mu=-1)
+    arm = ball_model(arm=True)
+    with pytest.raises(InputError, match="no site"):
+        dynamics.body_contact_points(CheckContext(arm, still(arm), 30.0), [2], "site")
+    with pytest.raises(InputError, match="source"):
+        dynamics.body_contact_points(ctx, [1], "toes")
 
 
 def test_support_distance_vectorised_matches_hull():

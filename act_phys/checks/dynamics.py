@@ -14,8 +14,9 @@ Method
    about the anchor in the root body's *local* frame. We rotate it to the world and
    move it to the centre of mass ``c`` of the root's subtree:
    ``F``, ``tau_c = R tau_local + (x_anchor - c) x F``.
-3. Ground reaction forces: one contact point per in-contact body (its ``contact:<body>``
-   site, else the lowest point of its collision geometry, else its origin). Each
+3. Ground reaction forces: one contact point per in-contact body, by default the lowest
+   point of its collision geometry (the point family 1 labels contact by; it follows a
+   rolling foot from heel to toe), or its ``contact:<body>`` site. Each
    point's force lies in a linearised friction cone, a pyramid of ``cone_edges`` unit
    edge vectors ``e_k = (mu cos t_k, mu sin t_k, 1) / sqrt(1 + mu^2)`` with
    ``t_k = 2 pi k / cone_edges``, around the floor normal +z. The force ``e_k`` at ``p``
@@ -61,6 +62,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import nnls
 
 from act_phys.checks.base import CONTACT_SITE_PREFIX, CheckContext, FamilyResult
+from act_phys.checks.contact import lowest_geometry
 from act_phys.errors import InputError
 
 __all__ = [
@@ -69,7 +71,6 @@ __all__ = [
     "body_contact_points",
     "cone_edges_world",
     "distance_outside_hull",
-    "lowest_geom_points",
     "run",
     "solve_grf",
     "support_distance",
@@ -98,104 +99,29 @@ def cone_edges_world(mu: float, n: int) -> NDArray[np.float64]:
     return e / np.sqrt(1.0 + mu * mu)
 
 
-#: Direction components below this count as zero, so a face or an edge lying flat on
-#: the floor gives its centre rather than an arbitrary corner.
-_FLAT = 1e-6
-
-
-def _sign(x: NDArray[np.float64]) -> NDArray[np.float64]:
-    return np.where(x > _FLAT, 1.0, np.where(x < -_FLAT, -1.0, 0.0))
-
-
-def _geom_support_local(
-    model: mujoco.MjModel, g: int, d: NDArray[np.float64]
-) -> NDArray[np.float64] | None:
-    """(T, 3) point of geom ``g`` furthest along local directions ``d`` (T, 3), or None."""
-    typ = model.geom_type[g]
-    size = model.geom_size[g]
-    G = mujoco.mjtGeom
-    if typ == G.mjGEOM_SPHERE:
-        return size[0] * d
-    if typ == G.mjGEOM_CAPSULE:
-        s = size[0] * d
-        s[:, 2] += size[1] * _sign(d[:, 2])
-        return s
-    if typ == G.mjGEOM_CYLINDER:
-        rho = np.linalg.norm(d[:, :2], axis=1, keepdims=True)
-        s = np.zeros_like(d)
-        s[:, :2] = np.where(rho > _FLAT, size[0] * d[:, :2] / np.maximum(rho, _FLAT), 0.0)
-        s[:, 2] = size[1] * _sign(d[:, 2])
-        return s
-    if typ == G.mjGEOM_BOX:
-        return size[None, :] * _sign(d)
-    if typ == G.mjGEOM_ELLIPSOID:
-        sd = size[None, :] * d
-        return size[None, :] * sd / np.maximum(np.linalg.norm(sd, axis=1, keepdims=True), 1e-12)
-    if typ == G.mjGEOM_MESH:
-        mid = model.geom_dataid[g]
-        adr, num = model.mesh_vertadr[mid], model.mesh_vertnum[mid]
-        v = np.asarray(model.mesh_vert[adr : adr + num], dtype=np.float64)
-        return v[np.argmax(d @ v.T, axis=1)]
-    return None  # planes, height fields, SDFs: no finite lowest point
-
-
-def lowest_geom_points(
-    model: mujoco.MjModel,
-    body: int,
-    geom_xpos: NDArray[np.float64],
-    geom_xmat: NDArray[np.float64],
-    body_xpos: NDArray[np.float64] | None = None,
+def body_contact_points(
+    ctx: CheckContext, bodies: Sequence[int], source: str = "lowest"
 ) -> NDArray[np.float64]:
-    """(T, 3) lowest point (min world z) of ``body``'s collision geometry per frame, m.
-
-    Uses the geoms that collide (``contype | conaffinity`` non-zero), or all of the
-    body's geoms when none does; the body origin ``body_xpos`` (T, 3) when it has no
-    geom with a finite surface.
-
-    Parameters
-    ----------
-    geom_xpos : (T, ngeom, 3), geom_xmat : (T, ngeom, 9) as in :class:`CheckContext`.
-    """
-    gids = np.flatnonzero(model.geom_bodyid == body)
-    coll = gids[(model.geom_contype[gids] | model.geom_conaffinity[gids]) != 0]
-    gids = coll if coll.size else gids
-    T = geom_xpos.shape[0]
-    best = None
-    best_z = None
-    for g in gids:
-        R = geom_xmat[:, g].reshape(T, 3, 3)
-        down = -R[:, 2, :]  # world -z in the geom frame: R^T (0, 0, -1)
-        s = _geom_support_local(model, int(g), down)
-        if s is None:
-            continue
-        p = geom_xpos[:, g] + np.einsum("tij,tj->ti", R, s)
-        if best is None:
-            best, best_z = p, p[:, 2]
-        else:
-            lower = p[:, 2] < best_z
-            best = np.where(lower[:, None], p, best)
-            best_z = np.minimum(best_z, p[:, 2])
-    if best is None:
-        if body_xpos is None:
-            raise InputError(f"body {model.body(body).name!r} has no geometry to stand on")
-        return np.array(body_xpos, dtype=np.float64)
-    return best
-
-
-def body_contact_points(ctx: CheckContext, bodies: Sequence[int]) -> NDArray[np.float64]:
     """(T, B, 3) one ground-contact point per body per frame, world, m.
 
-    The body's ``contact:<body name>`` site when the model has one, else the lowest
-    point of its collision geometry (:func:`lowest_geom_points`).
+    ``source="lowest"``: the lowest point of the body's collision geometry, exactly the
+    point family 1 labels contact by (:func:`act_phys.checks.contact.lowest_geometry`,
+    shared through the context). As a foot rolls from heel to toe this point follows it,
+    approximating the centre of pressure. ``source="site"``: the body's
+    ``contact:<body name>`` site.
     """
     m = ctx.model
+    if source == "lowest":
+        return np.array(lowest_geometry(ctx, bodies).point)
+    if source != "site":
+        raise InputError(f"contact point source must be 'lowest' or 'site', got {source!r}")
     out = np.empty((ctx.num_frames, len(bodies), 3))
     for i, b in enumerate(bodies):
-        sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, CONTACT_SITE_PREFIX + m.body(b).name)
-        if sid >= 0:
-            out[:, i] = ctx.site_xpos[:, sid]
-        else:
-            out[:, i] = lowest_geom_points(m, b, ctx.geom_xpos, ctx.geom_xmat, ctx.xpos[:, b])
+        name = CONTACT_SITE_PREFIX + m.body(b).name
+        sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, name)
+        if sid < 0:
+            raise InputError(f"body {m.body(b).name!r} has no site {name!r}")
+        out[:, i] = ctx.site_xpos[:, sid]
     return out
 
 
@@ -368,6 +294,7 @@ def run(
     contact_bodies: Sequence[int] = (),
     in_contact: ArrayLike | None = None,
     contact_points: ArrayLike | None = None,
+    point_source: str = "lowest",
     mu: float = 0.8,
     cone_edges: int = 8,
     contact_height: float | None = None,
@@ -385,7 +312,9 @@ def run(
         ``contact_height`` of the floor.
     contact_points : (T, B, 3) float, optional
         The contact point of each body per frame, world, m; by default
-        `body_contact_points` (``contact:<body>`` site, else lowest geometry point).
+        :func:`body_contact_points` with ``point_source``.
+    point_source : ``"lowest"`` (lowest collision-geometry point, as family 1) or
+        ``"site"`` (the ``contact:<body>`` sites).
     mu : float
         Friction coefficient (> 0).
     cone_edges : int
@@ -457,7 +386,7 @@ def run(
 
     # Contact points and labels -------------------------------------------------------
     if contact_points is None:
-        pts = body_contact_points(ctx, bodies)
+        pts = body_contact_points(ctx, bodies, point_source)
     else:
         pts = np.asarray(contact_points, dtype=np.float64)
         if pts.shape != (T, B, 3):
