@@ -297,8 +297,9 @@ def fit_positions(
         Joint positions in source units and axes (see ``up``, ``scale``).
     parents : (J,) int, optional
         Parent of each joint (−1 for the one root), in the order of ``positions``'
-        joint axis; any order is accepted (joints are sorted root first internally and
-        the result's skeleton is in that sorted order). Required unless ``skeleton``.
+        joint axis. Already root-first (``parents[j] < j``) keeps that order; any other
+        order is sorted depth-first (:meth:`Skeleton.from_unsorted`) and the result's
+        skeleton is in the sorted order. Required unless ``skeleton``.
     names : sequence of str, optional
         Joint names (default ``joint_0``, ``joint_1`` …).
     offsets : (J, 3) float, optional
@@ -360,8 +361,11 @@ def fit_positions(
             raise InputError(f"{len(nm)} names for {J} joints")
         source = SourceInfo(format="positions", up=upper, scale=float(scale), unit=unit_name(scale))
         try:
-            # Sort root first; the permutation is recovered from the (unique) names.
-            tmp = Skeleton.from_unsorted(nm, par, np.zeros((J, 3)), source=source)
+            if par[0] == -1 and np.all((par[1:] >= 0) & (par[1:] < np.arange(1, J))):
+                tmp = Skeleton(nm, par, np.zeros((J, 3)), source=source)
+            else:
+                # Sort root first; the permutation is recovered from the unique names.
+                tmp = Skeleton.from_unsorted(nm, par, np.zeros((J, 3)), source=source)
         except SkeletonError as e:
             raise InputError(f"parents do not form one tree: {e}") from None
         order = np.array([nm.index(n) for n in tmp.names])
