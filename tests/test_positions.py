@@ -12,7 +12,6 @@ from act_phys.rotations import (
     quat_conj,
     quat_mul,
     quat_rotate,
-    quat_to_matrix,
 )
 from act_phys.units import Y_UP_TO_Z_UP
 
@@ -198,7 +197,7 @@ def test_cmu_bvh_positions_refit_exactly():
     m = ap.load("examples/data/cmu_01_01.bvh")[200:440:2]
     fit = fit_positions(m.positions(), skeleton=m.skeleton, fps=m.fps)
     assert fit.max_error < 1e-9
-    root, quats, trans = fit_rotations(m.positions(), m.skeleton)
+    root, _quats, trans = fit_rotations(m.positions(), m.skeleton)
     assert trans is None
     np.testing.assert_allclose(root, m.root_pos, atol=1e-12)
 
