@@ -453,7 +453,8 @@ def _blended_weights(asset: SkinnedAsset, vids: NDArray[np.int64], bary: NDArray
     sj = asset.skin_joints[vids]  # (K, 3, S)
     sw = np.where(sj >= 0, asset.skin_weights[vids], 0.0)
     per_vertex = np.zeros((K, 3, J))
-    kk, ii, _ = np.indices(sj.shape)
+    kk = np.broadcast_to(np.arange(K)[:, None, None], sj.shape)
+    ii = np.broadcast_to(np.arange(3)[None, :, None], sj.shape)
     m = sj >= 0
     np.add.at(per_vertex, (kk[m], ii[m], sj[m]), sw[m])
     return np.einsum("ki,kij->kj", bary, per_vertex), per_vertex
@@ -524,7 +525,11 @@ def synthesize_tracks(
         raise InputError(f"distractors must be >= 0, got {distractors}")
     if int(occlusion_stride) < 1:
         raise InputError(f"occlusion_stride must be >= 1, got {occlusion_stride}")
-    if isinstance(dropout, (int, float)) and not isinstance(dropout, bool):
+    if isinstance(dropout, bool) or not (
+        dropout is None or isinstance(dropout, (int, float, DropoutSpec))
+    ):
+        raise InputError(f"dropout must be a DropoutSpec, a fraction or None, got {dropout!r}")
+    if isinstance(dropout, (int, float)):
         dropout = DropoutSpec(float(dropout))
     n, distractors, stride = int(n), int(distractors), int(occlusion_stride)
     T = motion.num_frames
@@ -543,7 +548,7 @@ def synthesize_tracks(
 
     # ----------------------------------------------------------- 2. animation on the surface
     uniq, inv = np.unique(vids, return_inverse=True)
-    skinned = asset.skin(motion, uniq)  # (T, U, 3)
+    skinned = asset.skin(motion, uniq)  # type: ignore[arg-type]  # (T, U, 3)
     gt = np.einsum("ki,tkic->tkc", bary, skinned[:, inv.reshape(n, 3)])
 
     # ----------------------------------------------------------- 3. prior with exact anchors

@@ -24,6 +24,7 @@ zero (:meth:`Tracks.filled` gives a NaN-free copy).
 
 from __future__ import annotations
 
+import builtins
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
@@ -48,9 +49,9 @@ def _frozen(a: NDArray) -> NDArray:
     return a
 
 
-def _index_array(index: ArrayLike | slice, n: int, what: str) -> NDArray[np.int64]:
+def _index_array(index: ArrayLike | builtins.slice, n: int, what: str) -> NDArray[np.int64]:
     """Integer indices from a slice, an index array or a boolean mask of length ``n``."""
-    if isinstance(index, slice):
+    if isinstance(index, builtins.slice):
         return np.arange(n)[index]
     idx = np.asarray(index)
     if idx.dtype == bool:
@@ -87,8 +88,9 @@ class Tracks:
     """
 
     positions: NDArray[np.float64]
-    visibility: NDArray[np.float64] | None = None
-    valid: NDArray[np.bool_] | None = None
+    # None (the default) means all visible / all valid; always an array once built.
+    visibility: NDArray[np.float64] = None  # type: ignore[assignment]
+    valid: NDArray[np.bool_] = None  # type: ignore[assignment]
     fps: float = 30.0
     names: tuple[str, ...] | None = None
 
@@ -202,17 +204,17 @@ class Tracks:
         """Frames ``start:stop:step``; a step divides the fps (as :meth:`Motion.slice`)."""
         if step < 1:
             raise InputError(f"slice step must be >= 1, got {step}")
-        s = slice(start, stop, step)
+        s = builtins.slice(start, stop, step)
         return Tracks(
             self.positions[s], self.visibility[s], self.valid, self.fps / step, self.names
         )
 
-    def __getitem__(self, item: slice) -> Tracks:
+    def __getitem__(self, item: builtins.slice) -> Tracks:
         if not isinstance(item, slice):
             raise TypeError("Tracks supports frame slicing only, e.g. tracks[10:20]")
         return self.slice(item.start, item.stop, item.step or 1)
 
-    def select(self, index: ArrayLike | slice) -> Tracks:
+    def select(self, index: ArrayLike | builtins.slice) -> Tracks:
         """The tracks ``index`` (integer array, boolean mask of length K, or slice)."""
         idx = _index_array(index, self.num_tracks, "track")
         return Tracks(
@@ -407,7 +409,7 @@ class SkinPrior:
         s = np.argmax(self.weights, axis=1)
         return self.joints[np.arange(self.num_tracks), s]
 
-    def select(self, index: ArrayLike | slice) -> SkinPrior:
+    def select(self, index: ArrayLike | builtins.slice) -> SkinPrior:
         """The rows ``index`` (integer array, boolean mask of length K, or slice)."""
         idx = _index_array(index, self.num_tracks, "track")
         return SkinPrior(

@@ -132,7 +132,7 @@ def _write(path: PathLike, arrays: Mapping[str, NDArray], extras: Mapping[str, A
     with atomic_path(target) as tmp:
         # Write through an open file: np.savez appends ".npz" to names lacking it.
         with open(tmp, "wb") as fh:
-            np.savez(fh, **out)
+            np.savez(fh, **out)  # type: ignore[arg-type]
     return target
 
 

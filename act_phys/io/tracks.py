@@ -328,6 +328,7 @@ def read_tracks(
     # ----------------------------------------------------------- fps
     if fps is None:
         fkey = info["fps_key"]
+        assert fkey is None or isinstance(fkey, str)
         if fkey is None:
             raise InputError(f"{p}: the file stores no frame rate; pass fps=")
         fv = np.asarray(arrays[fkey])
@@ -354,7 +355,7 @@ def read_tracks(
         )
     vis = np.where(finite_vis, vis, 0.0)
     vis = np.where(np.isfinite(positions).all(axis=2), vis, 0.0)
-    valid = (vis > 0).any(axis=0)
+    valid = np.asarray((vis > 0).any(axis=0))
     try:
         return Tracks(positions, vis, valid, fps)
     except ActPhysError as exc:
