@@ -82,7 +82,7 @@ class Tracks:
     valid : (K,) bool, optional
         Tracks a method may use (all when omitted).
     fps : float
-        Frames per second, > 0.
+        Frames per second, > 0 (default 30, the rate of the bundled clips).
     names : sequence of K str, optional
         Track labels (a tracker's point ids).
     """

@@ -387,6 +387,25 @@ def test_input_errors(chain_asset):
 # ---------------------------------------------------------------------------- bundled asset + CLI
 
 
+def test_cli_argument_parsing():
+    from act_phys.cli.tracks import parse_camera, parse_frames
+
+    lo, hi = np.zeros(3), np.array([1.0, 2.0, 3.0])
+    cam = parse_camera("0.5,-4,1", lo, hi)
+    np.testing.assert_allclose(cam.position, [0.5, -4, 1])
+    np.testing.assert_allclose(cam.target, [0.5, 1.0, 1.5])
+    assert parse_camera("none", lo, hi) is None
+    assert parse_camera("front", lo, hi).position[1] < 0
+    with pytest.raises(InputError, match="--camera"):
+        parse_camera("1,2", lo, hi)
+    assert parse_frames("2:5", 10) == slice(2, 5)
+    assert parse_frames(":3", 10) == slice(None, 3)
+    with pytest.raises(InputError, match="selects no frame"):
+        parse_frames("20:30", 10)
+    with pytest.raises(InputError, match="START:STOP"):
+        parse_frames("abc", 10)
+
+
 def test_cli_on_bundled_fox(tmp_path, capsys):
     out = tmp_path / "fox.npz"
     code = main(
