@@ -36,7 +36,16 @@ __all__ = [
     "SolverError",
     "SourceInfo",
     "__version__",
+    "check",
     "load",
     "load_asset",
     "save",
 ]
+
+
+def check(*args, **kwargs):  # type: ignore[no-untyped-def]
+    """Score a motion's physical plausibility: :func:`act_phys.checks.check` (imported
+    lazily so that ``import act_phys`` does not load MuJoCo)."""
+    from act_phys.checks import check as _check
+
+    return _check(*args, **kwargs)

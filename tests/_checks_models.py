@@ -51,6 +51,11 @@ def box_mesh_model(half) -> mujoco.MjModel:
 
 
 def biped(scale: float = 0.9, foot_radius: float = 0.04) -> mujoco.MjModel:
+    """:func:`biped_spec`, compiled."""
+    return biped_spec(scale, foot_radius).compile()
+
+
+def biped_spec(scale: float = 0.9, foot_radius: float = 0.04) -> mujoco.MjSpec:
     """A capsule biped: free pelvis, per leg a hip hinge, knee hinge and a foot with a
     ball ankle; capsule feet along +x with ``contact:`` sites; leg length ``scale``."""
     spec = mujoco.MjSpec()
@@ -95,7 +100,7 @@ def biped(scale: float = 0.9, foot_radius: float = 0.04) -> mujoco.MjModel:
             size=[foot_radius, 0, 0],
         )
         ft.add_site(name=f"{CONTACT_SITE_PREFIX}{side}_foot", pos=[0.05, 0, -foot_radius])
-    return spec.compile()
+    return spec
 
 
 def two_capsules(gap: float, radius: float = 0.05) -> mujoco.MjModel:

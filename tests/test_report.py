@@ -1,0 +1,107 @@
+"""Report: JSON schema and round trip, atomic writes, gates, table, plot."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from _checks_models import biped
+
+import act_phys
+from act_phys.errors import FormatError, InputError
+from act_phys.report import REPORT_JSON_SCHEMA, SUMMARY_KEYS, Report, parse_gate
+
+
+@pytest.fixture(scope="module")
+def report() -> Report:
+    m = biped()
+    T = 30
+    q = np.tile(m.qpos0, (T, 1))
+    q[:, 0] = 0.3 * np.arange(T) / 30.0  # sliding feet: 10 mm per frame
+    q[15:, 2] -= 0.02  # then 2 cm into the floor
+    return act_phys.check(m, q, 30.0, source={"path": "synthetic"})
+
+
+def test_summary_has_every_required_key(report):
+    for k in SUMMARY_KEYS:
+        assert k in report.summary
+    assert report["frames"] == 30 and report["fps"] == 30.0 and report["scale_m"] == 0.9
+    assert report["foot_skating_mm"] == pytest.approx(10.0, rel=1e-9)
+    assert report["penetration_max_mm"] == pytest.approx(20.0, abs=1e-9)
+    assert report["jerk"] is None or isinstance(report["jerk"], float)
+
+
+def test_json_validates_against_schema_and_round_trips(report, tmp_path):
+    jsonschema = pytest.importorskip("jsonschema")
+    d = json.loads(report.to_json())
+    jsonschema.validate(d, REPORT_JSON_SCHEMA)
+    assert d["schema_version"] == "1.0"
+    assert d["floor"] == {"height_m": 0.0, "mode": "default"}
+    assert d["model"]["contact_bodies"] == ["l_foot", "r_foot"]
+    h = np.asarray(d["families"]["contact"]["series"]["height"])
+    assert h.shape == (30, 2)
+    out = tmp_path / "r.json"
+    report.to_json(out)
+    back = Report.from_json(out)
+    assert back.summary == report.summary
+    for k, v in report.series.items():
+        w = back.series[k]
+        assert w.shape == np.shape(v), k
+        np.testing.assert_allclose(np.asarray(w, float), np.asarray(v, float), equal_nan=True)
+    assert back.series["contact.in_contact"].dtype == bool
+
+
+def test_non_finite_values_become_null(report):
+    d = report.to_dict()
+    text = json.dumps(d, allow_nan=False)  # would raise on NaN
+    assert "NaN" not in text
+
+
+def test_atomic_write_leaves_no_partial_file(report, tmp_path, monkeypatch):
+    out = tmp_path / "r.json"
+    out.write_text("old")
+
+    def boom(*a, **k):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(json, "dumps", boom)
+    with pytest.raises(RuntimeError):
+        report.to_json(out)
+    assert out.read_text() == "old"
+    assert [p.name for p in tmp_path.iterdir()] == ["r.json"]
+
+
+def test_gates(report):
+    assert parse_gate("penetration_max_mm>20").value == 20.0
+    assert report.gate(["penetration_max_mm>25", "foot_skating_mm<=1"]) == []
+    fails = report.gate(["penetration_max_mm>=20", "foot_skating_ratio>0.5"])
+    assert fails[0].startswith("penetration_max_mm = 20 >= 20")
+    assert fails[1].startswith("foot_skating_ratio = 1 > 0.5")
+    assert report.gate(["mpjpe_mm>1"]) == []  # not measured: never fails
+    with pytest.raises(InputError, match=r"unknown metric 'skating'.*foot_skating_mm"):
+        report.gate(["skating>1"])
+    with pytest.raises(InputError, match="cannot parse gate"):
+        parse_gate("penetration_max_mm ~ 3")
+
+
+def test_table_reads(report):
+    text = report.table()
+    assert "30 frames at 30 fps" in text
+    assert "contact bodies (contact sites): l_foot, r_foot" in text
+    assert "penetration_max_mm" in text and "20" in text
+    assert "worst" in text
+
+
+def test_plot_writes_png(report, tmp_path):
+    out = report.plot(tmp_path / "r.png")
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_from_json_rejects_garbage(tmp_path):
+    p = tmp_path / "bad.json"
+    p.write_text("{not json")
+    with pytest.raises(FormatError, match="invalid JSON"):
+        Report.from_json(p)
+    with pytest.raises(InputError, match="schema_version"):
+        Report.from_dict({"schema_version": "0.1"})
