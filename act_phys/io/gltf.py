@@ -58,10 +58,12 @@ Each animation becomes a :class:`~act_phys.motion.Motion` named after it (unname
 start at 0. LINEAR (slerp for rotations), STEP and CUBICSPLINE (Hermite with the stored
 in/out tangents, quaternions renormalised) samplers are supported; outside a sampler's
 key range its first/last value holds. Nodes without a channel keep their node TRS.
-Morph-target ``weights`` channels are ignored. Local translations of non-root joints go
-to ``Motion.translations`` when they differ from the skeleton's rest offsets by more
-than :data:`TRANSLATION_TOL` × the skeleton's scale in some frame, otherwise it is
-``None``.
+Morph-target ``weights`` channels are ignored. A clip whose translation (or scale)
+channels below the root joint leave their nodes' rest values (by more than
+:data:`TRANSLATION_TOL` × the skeleton's scale) carries ``Motion.translations``: the
+exact per-frame local translations of every joint, from the node chain. Otherwise it is
+``None`` and the skeleton's bind-pose offsets apply. Channels on the root joint and on
+its non-joint ancestors (an animated armature node) move the root.
 """
 
 from __future__ import annotations
@@ -106,10 +108,8 @@ __all__ = [
 
 #: Relative anisotropy of a node scale (max/min − 1) below which it counts as uniform.
 SCALE_TOL = 1e-3
-#: Deviation of a joint's local translation from its rest offset, relative to the
-#: skeleton's scale, above which a clip carries per-frame ``translations``. Kept tiny so
-#: joint positions stay exact: the bind-pose (IBM) offsets and the nodes' float32 rest
-#: translations already disagree by ~1e-6 of the scale in the bundled assets.
+#: Deviation of a translation channel from its node's rest translation, relative to
+#: the skeleton's scale, above which a clip carries per-frame ``translations``.
 TRANSLATION_TOL = 1e-9
 
 _COMPONENT = {
@@ -136,6 +136,8 @@ _SUPPORTED_EXTENSIONS = {
     "EXT_texture_webp",
 }
 _GLB_MAGIC = b"glTF"
+#: Node id of a root joint added at the world origin (skin joints without a common node).
+_SYNTHETIC = -2
 
 
 # ---------------------------------------------------------------------- document
@@ -546,7 +548,8 @@ def sample_sampler(
     values : (K, n) key values, or (3K, n) ``[in-tangent, value, out-tangent]`` triplets
         for CUBICSPLINE. Rotations must already be wxyz.
     interpolation : ``"LINEAR"``, ``"STEP"`` or ``"CUBICSPLINE"``.
-    t : (T,) query times, s; clamped to the key range.
+    t : (T,) query times, s; clamped to the key range. STEP snaps a time within 1e-6 s
+        (relative beyond 1 s) of a key onto that key, against float32 round-off.
     rotation : slerp (LINEAR) and renormalise (all modes) unit quaternions.
 
     Returns
@@ -565,7 +568,10 @@ def sample_sampler(
         return quat_normalize(out) if rotation else out
     tc = np.clip(t, times[0], times[-1])
     if interpolation == "STEP":
-        k = np.clip(np.searchsorted(times, tc, side="right") - 1, 0, K - 1)
+        # Key times are float32: a frame meant to land on a key may fall a hair short
+        # of it, so snap within 1e-6 s (relative beyond 1 s; float32 is good to 6e-8).
+        snap = 1e-6 * np.maximum(1.0, np.abs(tc))
+        k = np.clip(np.searchsorted(times, tc + snap, side="right") - 1, 0, K - 1)
         out = v[k]
         return quat_normalize(out) if rotation else out.copy()
     k = np.clip(np.searchsorted(times, tc, side="right") - 1, 0, K - 2)
@@ -695,8 +701,9 @@ def _continuous(q: NDArray[np.float64]) -> NDArray[np.float64]:
 
 @dataclass
 class _Rig:
-    """The joint tree as glTF nodes: ``nodes[j]`` is the node of joint ``j`` (−1 for the
-    synthetic root), ``order`` the needed nodes parents-first."""
+    """The joint tree as glTF nodes: ``nodes[j]`` is the node of joint ``j``
+    (:data:`_SYNTHETIC` for an added world-origin root), ``order`` the nodes the joints'
+    transforms depend on, parents first."""
 
     nodes: list[int]
     parents: list[int]
@@ -715,17 +722,16 @@ def _build_rig(doc: pygltflib.GLTF2, skin_joints: list[int], parent: list[int], 
         jpar.append(p)
     roots = [skin_joints[k] for k, p in enumerate(jpar) if p == -1]
     nodes = list(skin_joints)
-    extra_root: int | None = None
     if len(roots) > 1:
         chains = [_chain(parent, r)[1:] for r in roots]  # strict ancestors, nearest first
         common = [n for n in chains[0] if all(n in c for c in chains[1:])]
-        extra_root = common[0] if common else -1
+        extra_root = common[0] if common else _SYNTHETIC
         nodes.append(extra_root)
         jpar = [extra_root if p == -1 else p for p in jpar] + [-1]
     names = []
     used: set[str] = set()
     for n in nodes:
-        name = "__root__" if n == -1 else _node_name(doc, n)
+        name = "__root__" if n == _SYNTHETIC else _node_name(doc, n)
         base, k = name, 1
         while name in used:
             k += 1
@@ -734,11 +740,9 @@ def _build_rig(doc: pygltflib.GLTF2, skin_joints: list[int], parent: list[int], 
         names.append(name)
     index = {n: i for i, n in enumerate(nodes)}
     par_idx = [-1 if p == -1 else index[p] for p in jpar]
-    if extra_root == -1:
-        par_idx[-1] = -1
     needed: set[int] = set()
     for n in nodes:
-        if n != -1:
+        if n != _SYNTHETIC:
             needed.update(_chain(parent, n))
     # Parents-first order of the needed nodes (depth from the scene root).
     order = sorted(needed, key=lambda n: (len(_chain(parent, n)), n))
@@ -775,7 +779,7 @@ def _joint_world(
     """(T, J, 4, 4) glTF world transforms of the joints (identity for a synthetic root)."""
     out = np.broadcast_to(np.eye(4), (frames, len(rig.nodes), 4, 4)).copy()
     for j, n in enumerate(rig.nodes):
-        if n != -1:
+        if n != _SYNTHETIC:
             out[:, j] = world[n]
     return out
 
@@ -1064,7 +1068,7 @@ def read_gltf(
     if len(rig.nodes) > nJ:
         extra = rig.nodes[-1]
         # An added common-ancestor root has no IBM: it binds at its node rest pose.
-        bind[nJ] = np.eye(4) if extra == -1 else _world_matrices(rig, rest, 1, {})[extra][0]
+        bind[nJ] = np.eye(4) if extra == _SYNTHETIC else _world_matrices(rig, rest, 1, {})[extra][0]
     for j in range(len(rig.nodes)):
         L = bind[j, :3, :3]
         if np.linalg.det(L) <= 0:
@@ -1164,7 +1168,7 @@ def _reorder(rig: _Rig, order: list[int]) -> _Rig:
 
 def _fallback_joint(rig: _Rig, mesh_node: int, parent: list[int]) -> int:
     """The mesh node's nearest joint ancestor (skeleton index), else the root (0)."""
-    index = {n: j for j, n in enumerate(rig.nodes) if n != -1}
+    index = {n: j for j, n in enumerate(rig.nodes) if n != _SYNTHETIC}
     for n in _chain(parent, mesh_node):
         if n in index:
             return index[n]
@@ -1212,9 +1216,52 @@ def _sample_clip(
     R, pos = _rigid(Gw)
     Rl, tl = _local_from_world(R, pos, rig.parents)
     q = _continuous(matrix_to_quat(Rl))
-    dev = np.linalg.norm(tl[:, 1:] - skeleton.offsets[None, 1:], axis=-1)
     trans = None
-    if dev.size and dev.max() > TRANSLATION_TOL * skeleton.scale:
+    if _moves_offsets(rig, rest, chans, s, skeleton.scale):
         trans = tl.copy()
         trans[:, 0] = skeleton.offsets[0]
     return Motion(skeleton, fps, pos[:, 0], q, trans, name)
+
+
+def _moves_offsets(
+    rig: _Rig, rest: dict[int, _NodeRest], chans: list[_Channel], s: float, scale: float
+) -> bool:
+    """Whether a clip changes any joint's offset from its parent joint: a translation
+    channel below the root joint leaving its node's rest value by more than
+    ``TRANSLATION_TOL × scale`` (m), or any scale channel leaving its rest value.
+
+    Translation channels on the root joint and its ancestors only move the root.
+    Without such a channel the skeleton's (bind-pose) offsets are used as they are; they
+    match the nodes' rest translations to float32 round-off (see
+    :func:`node_rest_vs_bind`).
+    """
+    root = rig.nodes[0]
+    root_chain = set() if root == _SYNTHETIC else set(_chain(rig.node_parent, root))
+    unit: dict[int, float] = {}
+    for c in chans:
+        # A scale anywhere up the chain (root and its ancestors too) scales the offsets.
+        if c.path not in ("translation", "scale") or (
+            c.path == "translation" and c.node in root_chain
+        ):
+            continue
+        r = rest[c.node]
+        if c.interpolation == "CUBICSPLINE":
+            keys, tangents = c.values[1::3], np.concatenate((c.values[0::3], c.values[2::3]))
+        else:
+            keys, tangents = c.values, np.zeros((0, 3))
+        if c.path == "scale":
+            if np.abs(keys / r.s - 1.0).max() > 1e-9 or np.abs(tangents).max(initial=0) > 0:
+                return True
+            continue
+        if c.node not in unit:
+            # Metres per glTF unit in the node's parent frame (ancestors' uniform scale).
+            par = rig.node_parent[c.node]
+            f = 1.0
+            while par != -1:
+                f *= float(np.cbrt(np.prod(rest[par].s)))
+                par = rig.node_parent[par]
+            unit[c.node] = s * f
+        dev = max(np.abs(keys - r.t).max(), np.abs(tangents).max(initial=0.0))
+        if dev * unit[c.node] > TRANSLATION_TOL * scale:
+            return True
+    return False
