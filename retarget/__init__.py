@@ -1,0 +1,14 @@
+"""Retargeting: kinematics of any MuJoCo model, IK, trajectory refinement, robots.
+
+The tangent-space convention every piece shares is documented in
+:mod:`retarget.kinematics`.
+"""
+
+from retarget.kinematics import JointLayout, Kinematics, MujocoKinematics, PointSet
+
+__all__ = [
+    "JointLayout",
+    "Kinematics",
+    "MujocoKinematics",
+    "PointSet",
+]
