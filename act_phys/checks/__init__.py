@@ -93,6 +93,9 @@ def check(
     floor: float | str | None = None,
     options: CheckOptions | None = None,
     scale: float | None = None,
+    joint_map: Any = None,
+    positions: ArrayLike | None = None,
+    parents: ArrayLike | None = None,
     source: dict[str, Any] | None = None,
 ) -> Report:
     """Score a motion's physical plausibility on its MuJoCo body.
@@ -105,8 +108,13 @@ def check(
     contact_bodies : body names that touch the ground; default: the bodies with
         ``contact:`` sites, else foot-named bodies, else the lowest leaves (see
         :func:`act_phys.checks.contact.resolve_contact_bodies`)
-    tracks, skin, gt : point tracks, their skin prior and a ground-truth motion for
-        the track-fidelity family; frame counts must match ``qpos``
+    tracks, skin : :class:`~act_phys.tracks.Tracks` and their
+        :class:`~act_phys.tracks.SkinPrior` (with anchors) for the track-fidelity family;
+        needs ``joint_map`` to tie the prior's joints to bodies
+    gt : ground truth for MPJPE / PA-MPJPE / acceleration error: a
+        :class:`~act_phys.motion.Motion` on the same skeleton (needs ``joint_map``), a
+        (T, nq) qpos on ``model``, or (T, J, 3) joint positions (of the joint map's
+        bodies, else of every moving body in order)
     preset : "default", "gmd" or "physdiff": add that paper's metrics to the summary
         (the act-phys metrics are always reported under their own names)
     floor : floor height (m, world z); ``None`` means z = 0; ``"auto"`` estimates it
@@ -114,6 +122,11 @@ def check(
     options : thresholds (:class:`CheckOptions`)
     scale : character scale, m (default: the model's ``act_phys_scale`` numeric, else
         :func:`model_scale`)
+    joint_map : ``mjcf.JointMap`` of a model built by ``mjcf.build`` (skeleton joint ->
+        body), for tracks, a Motion ground truth and bone lengths
+    positions, parents : (T, J, 3) joint positions the motion was fitted from and the
+        (J,) parent indices (default: the joint map's skeleton) for the bone-length family;
+        the reference lengths are the joint map skeleton's bones when given, else medians
     source : free-form description stored in the report (path, clip)
 
     Returns
@@ -192,11 +205,12 @@ def check(
                 **dict(fo.get("dynamics", {})),
             )
         )
-    if tracks is not None or skin is not None or gt is not None:
-        raise InputError(
-            "track fidelity (tracks / skin / gt) needs act_phys.checks.track_fidelity, "
-            "which this installation does not have"
-        )
+    smooth = _optional_family("smoothness")
+    if smooth is not None:
+        results.append(smooth.run(ctx, **dict(fo.get("smoothness", {}))))
+    results.extend(_track_families(ctx, tracks, skin, gt, joint_map, fo))
+    if positions is not None:
+        results.append(_bone_family(ctx, positions, parents, joint_map, fo))
 
     pre = presets.run(ctx, preset, bodies=bodies)
     if pre is not None:
@@ -229,3 +243,85 @@ def check(
         families={r.name: r for r in results},
         source=dict(source or {}),
     )
+
+
+def _need(name: str) -> Any:
+    mod = _optional_family(name)
+    if mod is None:
+        raise InputError(f"this installation has no act_phys.checks.{name} family")
+    return mod
+
+
+def _track_families(
+    ctx: CheckContext, tracks: Any, skin: Any, gt: Any, joint_map: Any, fo: Any
+) -> list[FamilyResult]:
+    """Track fidelity (tracks + skin prior) and ground-truth errors, when given."""
+    out: list[FamilyResult] = []
+    m = ctx.model
+    body_ids = None
+    if joint_map is not None:
+        if hasattr(joint_map, "check_model"):
+            joint_map.check_model(m)
+        body_ids = joint_map.body_ids(m)
+    if tracks is not None or skin is not None:
+        if tracks is None or skin is None:
+            raise InputError("track fidelity needs both the tracks and their skin prior")
+        if body_ids is None:
+            raise InputError(
+                "track fidelity needs joint_map (mjcf.build(...).joint_map) to tie the skin "
+                "prior's joints to the model's bodies"
+            )
+        skin.validate_for(joint_map.skeleton)
+        tf = _need("track_fidelity")
+        out.append(
+            tf.run(ctx, tracks, skin, body_ids=body_ids, **dict(fo.get("track_fidelity", {})))
+        )
+    if gt is not None:
+        tf = _need("track_fidelity")
+        kw: dict[str, Any] = {}
+        if hasattr(gt, "positions") and hasattr(gt, "skeleton"):
+            if body_ids is None:
+                raise InputError("a ground-truth Motion needs joint_map to find its bodies")
+            if abs(float(gt.fps) - ctx.fps) > 1e-6 * ctx.fps:
+                raise InputError(f"ground truth runs at {gt.fps:g} fps, the motion at {ctx.fps:g}")
+            if gt.skeleton.num_joints != len(body_ids):
+                raise InputError(
+                    f"ground truth has {gt.skeleton.num_joints} joints, the model's skeleton "
+                    f"{len(body_ids)}"
+                )
+            kw = {
+                "gt_positions": gt.positions(),
+                "body_ids": body_ids,
+                "names": list(joint_map.skeleton.names),
+            }
+        else:
+            g = np.asarray(gt, dtype=np.float64)
+            if g.ndim == 2:
+                kw = {"gt_qpos": g, "body_ids": body_ids}
+            elif g.ndim == 3:
+                kw = {"gt_positions": g, "body_ids": body_ids}
+            else:
+                raise InputError(
+                    f"ground truth must be a Motion, (T, nq) qpos or (T, J, 3) positions, "
+                    f"got shape {g.shape}"
+                )
+            if body_ids is not None:
+                kw["names"] = list(joint_map.skeleton.names)
+        out.append(tf.run_gt(ctx, **kw))
+    return out
+
+
+def _bone_family(
+    ctx: CheckContext, positions: ArrayLike, parents: ArrayLike | None, joint_map: Any, fo: Any
+) -> FamilyResult:
+    bl = _need("bone_length")
+    kw: dict[str, Any] = dict(fo.get("bone_length", {}))
+    if joint_map is not None:
+        sk = joint_map.skeleton
+        kw.setdefault("rest_lengths", sk.bone_lengths)
+        kw.setdefault("names", list(sk.names))
+        if parents is None:
+            parents = sk.parents
+    if parents is None:
+        raise InputError("bone lengths from positions need parents (or joint_map)")
+    return bl.run(ctx, positions=positions, parents=parents, **kw)
