@@ -26,7 +26,9 @@ with ``C_j`` the T-pose world rotation of joint j and ``G_j`` the posed one, the
 ``L'_j = G'_pᵀ G'_j`` (``L'_root = G'_root``). Offsets in ``cond`` are T-pose world
 bone vectors ``p_j − p_parent`` (``offsets_from_positions`` of the T-pose), so FK with
 the ``L'`` and those offsets reproduces the pose. Here the T-pose is the skeleton's rest
-pose.
+pose. Per-frame local translations (glTF translation channels) have no slot: with
+``encode(translations="keep")`` the position, velocity and contact slots describe the
+full motion while the rotation slots describe it on the rest offsets.
 
 Per-joint feature slots (``get_motion_features``, ``get_bvh_cont6d_params``)
 ------------------------------------------------------------------------------
@@ -55,8 +57,8 @@ Facing (``get_root_quat``): with face joints (r_hip, l_hip, r_shoulder, l_should
 ``F_t`` the rotation taking ``forward`` to +Z (``Quaternions.between``; built here as
 an explicit yaw so a character facing −Z is not a 0/0). AnyTop lists face joints per
 character (``FACE_JOINTS`` in ``tb/param_utils.py``); act-phys guesses them from
-mirrored left/right names of limb roots (:func:`guess_face_joints`), or uses the root's
-heading (the rest pose assumed to face AnyTop's +Z) when it finds none.
+mirrored left/right joint names, legs first (:func:`guess_face_joints`), or uses the
+root's heading (the rest pose assumed to face AnyTop's +Z) when it finds none.
 
 Foot joints (``get_common_features_from_T_pose``): names containing toe, foot,
 phalanx, hoof or ashi, plus all their descendants. Thresholds (``tb/param_utils.py``):
@@ -109,6 +111,13 @@ tracked points over all frames and ``σ_track = sqrt(mean ‖p − μ_track‖²
 root-relative positions ``p̂_j``, where ``o`` are the ``cond`` offsets and the root's
 offset (its world position, not a bone) counts as zero, so a child of the root
 subtracts its own offset only (:func:`offset_normalize`).
+
+Verified against AnyTop's code, and not: the 6D decoder
+(``rotation_6d_to_matrix_np``, columns) and every formula above were read in AnyTop's
+files; the source of ``Quaternions.rotation_matrix(cont6d=True)`` (AnyTop's external
+motion library) was not available, so the encoder's column layout is the one its
+decoder inverts. The root entry of ``cond["offsets"]`` (the T-pose root position) is
+inferred from ``offsets_from_positions``' use, not read.
 
 Not reproduced from AnyTop: its dataset preparation steps that change the clip
 (retargeting onto the T-pose through IK, rescaling, putting the T-pose's lowest point
@@ -307,8 +316,8 @@ def joint_relations(
                 rel[i, j] = EDGE_TYPES["sibling"]
     has_child = np.zeros(J, dtype=bool)
     has_child[par[par >= 0]] = True
-    for i in np.flatnonzero(~has_child):
-        rel[i, i] = EDGE_TYPES["end_effector"]
+    for leaf in np.flatnonzero(~has_child):
+        rel[leaf, leaf] = EDGE_TYPES["end_effector"]
     # Tree distance = depth(i) + depth(j) − 2 depth(lowest common ancestor).
     anc = np.zeros((J, J), dtype=bool)  # anc[i, a]: a is i or an ancestor of i
     depth = np.zeros(J, dtype=np.int64)
@@ -351,8 +360,8 @@ def kinematic_chains(parents: Sequence[int] | NDArray, policy: str = "h_first") 
             continue
         main = max(kids) if policy == "h_first" else min(kids)
         # Push in reverse so the first child in visiting order is processed first.
-        for c in reversed(kids):
-            stack.append((c, chain if c == main else [j]))
+        for kid in reversed(kids):
+            stack.append((kid, chain if kid == main else [j]))
     return chains
 
 

@@ -362,7 +362,7 @@ def fit_positions(
         source = SourceInfo(format="positions", up=upper, scale=float(scale), unit=unit_name(scale))
         try:
             if par[0] == -1 and np.all((par[1:] >= 0) & (par[1:] < np.arange(1, J))):
-                tmp = Skeleton(nm, par, np.zeros((J, 3)), source=source)
+                tmp = Skeleton(tuple(nm), par, np.zeros((J, 3)), source=source)
             else:
                 # Sort root first; the permutation is recovered from the unique names.
                 tmp = Skeleton.from_unsorted(nm, par, np.zeros((J, 3)), source=source)
