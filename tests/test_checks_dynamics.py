@@ -62,6 +62,21 @@ def test_free_fall_needs_no_wrench():
     assert r.summary["support_frames"] == 0
 
 
+def test_root_armature_and_damping_are_ignored():
+    # simulation padding on the free joint is no force the ground must supply
+    m = ball_model()
+    m.dof_armature[:6] = 0.5
+    m.dof_damping[:6] = 3.0
+    fps, T = 60.0, 20
+    t = np.arange(T) / fps
+    q = np.tile(m.qpos0, (T, 1))
+    q[:, :3] = np.outer(t, [1.0, 0.0, 2.0]) + np.array([0, 0, 3.0])
+    q[:, 2] -= 0.5 * G * t**2
+    r = dynamics.run(CheckContext(m, q, fps))
+    assert r.summary["residual_force_ratio_max"] < 1e-6
+    assert m.dof_armature[0] == 0.5  # the caller's model is untouched
+
+
 def test_free_fall_articulated_rigid():
     # centre of mass off the root origin: the torque transfer to the CoM must be right
     m = ball_model(arm=True)

@@ -5,7 +5,8 @@ Method
 1. Generalised velocities and accelerations come from finite differences of qpos
    (:attr:`CheckContext.qvel`, :attr:`CheckContext.qacc`, by ``mj_differentiatePos``).
 2. Inverse dynamics with every constraint (contacts, joint limits, equalities), joint
-   springs and dampers, and the fluid medium switched off, on a copy of the model:
+   springs and dampers, gravity compensation, the root's armature and the fluid medium
+   switched off, on a copy of the model:
    ``mj_inverse`` gives the generalised force ``M(q) qacc + c(q, qvel)`` the motion
    needs. Its six components at the free root joint are the net external wrench on the
    character: internal joint torques cancel in the floating-base rows, so only the
@@ -404,16 +405,20 @@ def run(
         on = on.astype(bool)
 
     # Inverse dynamics with constraints off ---------------------------------------------
+    dof = int(m.jnt_dofadr[jroot])
+    broot = int(m.jnt_bodyid[jroot])
     mi = copy.deepcopy(m)
     mi.opt.disableflags |= int(_DISABLE)
     # a medium would push on the body too; the check asks what the ground must supply
     mi.opt.density = 0.0
     mi.opt.viscosity = 0.0
     mi.opt.wind[:] = 0.0
+    # armature on the free joint is simulation padding, not mass the ground must push,
+    # and gravity compensation is a fictitious external force
+    mi.dof_armature[dof : dof + 6] = 0.0
+    mi.body_gravcomp[:] = 0.0
     d = mujoco.MjData(mi)
     qpos, qvel, qacc = ctx.qpos, ctx.qvel, ctx.qacc
-    dof = int(m.jnt_dofadr[jroot])
-    broot = int(m.jnt_bodyid[jroot])
     mass = float(m.body_subtreemass[broot])
     frc = np.empty((T, 6))
     anchor = np.empty((T, 3))
