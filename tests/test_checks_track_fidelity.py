@@ -197,3 +197,27 @@ def test_gt_input_errors(scene):
         tf.run_gt(ctx, gt_positions=np.zeros((q.shape[0], 2, 3)), body_ids=bids)
     with pytest.raises(InputError, match="gt_qpos"):
         tf.run_gt(ctx, gt_qpos=q[:-1], body_ids=bids)
+
+
+def test_matches_skin_prior_predict_on_built_model():
+    """On a model from mjcf.build the body frames are the skeleton's joint frames: the
+    check's prediction equals SkinPrior.predict(motion) (pure numpy FK)."""
+    mjcf = pytest.importorskip("mjcf")
+    from act_phys.io import load
+
+    mot = load("examples/data/cmu_01_01.bvh").slice(1, 60, 4)
+    built = mjcf.build(mot.skeleton, motions=[mot])
+    m, jm = built.model, built.joint_map
+    J, K = mot.skeleton.num_joints, 40
+    rng = np.random.default_rng(2)
+    joints = np.stack([rng.choice(J, 3, replace=False) for _ in range(K)])
+    skin = SkinPrior.normalized(
+        joints, rng.random((K, 3)), J, rng.normal(scale=0.05, size=(K, 3, 3))
+    )
+    x = skin.predict(mot)
+    ctx = CheckContext(m, jm.to_qpos(mot), mot.fps)
+    r = tf.run(ctx, Tracks(x, fps=mot.fps), skin, body_ids=jm.body_ids(m))
+    assert r.summary["track_error_max_mm"] < 1e-9
+    # and the ground-truth errors of the motion against its own FK are zero
+    g = tf.run_gt(ctx, gt_positions=mot.positions(), body_ids=jm.body_ids(m))
+    assert g.summary["mpjpe_mm"] < 1e-9
