@@ -488,6 +488,14 @@ def test_read_normalised_and_model_layout(tmp_path):
     np.save(tmp_path / "pred.npy", norm)
     got = at.read_anytop(tmp_path / "pred.npy", cond=cond, object_type="Toy")
     np.testing.assert_allclose(got.positions(), ref.positions(), atol=1e-12)
+    # A network's raw output (6D columns only nearly unit) is read as unnormalised.
+    fox = ap.load("examples/data/fox-animations.glb", clip="Run")[:20]
+    f = at.encode(fox)
+    noisy = f.data + np.random.default_rng(0).normal(scale=0.05, size=f.data.shape)
+    np.save(tmp_path / "Fox_gen.npy", noisy)
+    auto = at.read_anytop(tmp_path / "Fox_gen.npy", cond=f.cond)
+    plain = at.decode(noisy, f.cond, fps=20.0)
+    np.testing.assert_allclose(auto.positions(), plain.positions(), atol=1e-12)
     # The model's (J, 13, N) layout.
     np.save(tmp_path / "Toy_x.npy", np.transpose(golden, (1, 2, 0)))
     got = at.read_anytop(tmp_path / "Toy_x.npy", cond_path=DATA / "cond.npy")

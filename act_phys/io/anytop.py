@@ -1206,11 +1206,16 @@ def _find_cond(path: Path) -> Path | None:
     return None
 
 
-def _looks_raw(data: Array) -> bool:
-    # Unnormalised features hold unit-length 6D columns; normalised ones do not.
+def _unit_gap(data: Array) -> float:
     c1 = np.linalg.norm(data[..., 3:6], axis=-1)
     c2 = np.linalg.norm(data[..., 6:9], axis=-1)
-    return bool(np.median(np.abs(c1 - 1.0)) < 1e-3 and np.median(np.abs(c2 - 1.0)) < 1e-3)
+    return float(np.median(np.abs(c1 - 1.0)) + np.median(np.abs(c2 - 1.0)))
+
+
+def _looks_raw(data: Array, cond: Mapping[str, Any]) -> bool:
+    # Unnormalised features hold (nearly, for a network's output) unit-length 6D
+    # columns; normalised ones only do once denormalised. Pick the closer reading.
+    return _unit_gap(data) <= _unit_gap(_denormalize(data, cond))
 
 
 def read_anytop(
@@ -1236,8 +1241,9 @@ def read_anytop(
     fps : frame rate (AnyTop: 20).
     object_type : which character of a multi-character cond; default from the file
         name's prefix (``Fox_walk_3.npy`` → ``Fox``).
-    denormalize : undo ``(x − mean)/(std + 1e-6)`` first; ``None`` decides from the data
-        (unnormalised features have unit-length 6D columns).
+    denormalize : undo ``(x − mean)/(std + 1e-6)`` first; ``None`` decides from the data:
+        whichever reading has 6D columns closer to unit length (raw features have them,
+        a network's raw output nearly).
     scale : metres per feature unit.
     from_ : "rotations" or "positions" (see :func:`decode`).
     skeleton : decode onto this skeleton instead of the cond's.
@@ -1277,7 +1283,7 @@ def read_anytop(
     except InputError as e:
         raise FormatError(str(e), path=p) from None
     if denormalize is None:
-        denormalize = not _looks_raw(data)
+        denormalize = not _looks_raw(data, c)
     if denormalize:
         data = _denormalize(data, c)
     sk = skeleton
