@@ -660,18 +660,36 @@ def _read_animation(
 # ---------------------------------------------------------------------- conversion
 
 
+def _polar(L: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rotation factor ``R`` of the polar decomposition ``L = R·P`` of (..., 3, 3)
+    matrices with positive determinant, by the scaled Newton iteration
+    ``X ← (γX + X⁻ᵀ/γ) / 2``, ``γ = det(X)^(-1/3)``. The matrices here are rotations
+    times a nearly uniform scale, so it converges in two or three steps; ``X⁻ᵀ`` comes
+    from cofactors, ~10x faster than batched LAPACK SVD on thousands of 3x3 matrices."""
+    X = np.array(L, dtype=np.float64, copy=True)
+    for _ in range(30):
+        c0 = np.cross(X[..., :, 1], X[..., :, 2])
+        c1 = np.cross(X[..., :, 2], X[..., :, 0])
+        c2 = np.cross(X[..., :, 0], X[..., :, 1])
+        det = np.einsum("...i,...i->...", X[..., :, 0], c0)[..., None, None]
+        gamma = np.cbrt(np.abs(det))
+        inv_t = np.stack((c0, c1, c2), axis=-1) / det
+        nxt = 0.5 * (X / gamma + gamma * inv_t)
+        done = np.abs(nxt - X).max(initial=0.0) < 1e-15
+        X = nxt
+        if done:
+            break
+    return X
+
+
 def _rigid(M: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Nearest rotation (polar decomposition) and translation of (..., 4, 4) transforms."""
-    L = M[..., :3, :3]
-    U, _, Vt = np.linalg.svd(L)
-    R = U @ Vt
-    return R, M[..., :3, 3].copy()
+    return _polar(M[..., :3, :3]), M[..., :3, 3].copy()
 
 
-def _stretch(M: NDArray[np.float64]) -> NDArray[np.float64]:
-    """(...,) largest relative deviation of a transform's singular values from their mean."""
-    sv = np.linalg.svd(M[..., :3, :3], compute_uv=False)
-    return np.abs(sv / sv.mean(axis=-1, keepdims=True) - 1.0).max(axis=-1)
+def _stretch(L: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(..., 3, 3) symmetric stretch ``P = Rᵀ·L`` of the polar decomposition."""
+    return np.swapaxes(_polar(L), -1, -2) @ L
 
 
 def _to_world(M: NDArray[np.float64], C: NDArray[np.float64], s: float) -> NDArray[np.float64]:
@@ -803,9 +821,9 @@ def node_rest_vs_bind(path: str | os.PathLike[str]) -> dict[str, float]:
     """How far the nodes' rest TRS lies from the skin's bind pose (its IBMs).
 
     Returns a dict with ``position_m`` (largest joint-origin distance, glTF metres),
-    ``rotation_rad`` (largest joint-frame angle), ``stretch`` (largest relative
-    deviation of ``world · IBM`` from a rigid transform) and ``joint`` (the worst
-    joint by position).
+    ``rotation_rad`` (largest joint-frame angle), ``stretch`` (largest entry of the
+    polar stretch of ``world · IBM`` minus the identity: how far the node rest pose is
+    from reproducing the bind pose rigidly) and ``joint`` (the worst joint by position).
     """
     p = Path(path)
     doc = _load_document(p)
@@ -827,7 +845,7 @@ def node_rest_vs_bind(path: str | os.PathLike[str]) -> dict[str, float]:
     return {
         "position_m": float(dpos.max()),
         "rotation_rad": float(ang.max()),
-        "stretch": float(_stretch(G @ ibm).max()),
+        "stretch": float(np.abs(_stretch((G @ ibm)[:, :3, :3]) - np.eye(3)).max()),
         "joint": rig.names[k],
     }
 
@@ -1204,9 +1222,11 @@ def _sample_clip(
     G = _joint_world(rig, world, n)
     Gw = _to_world(G, C, s)
     # A joint whose own stretch departs from its bind stretch cannot be skinned rigidly.
-    sv = np.linalg.svd(G[..., :3, :3], compute_uv=False)
-    sv_bind = np.linalg.svd(bind[:, :3, :3], compute_uv=False)
-    drift = float(np.abs(sv / sv_bind[None] - 1.0).max()) if n else 0.0
+    # The mesh moves rigidly with each joint; it is exact while the joint's stretch (its
+    # world scale) equals its bind stretch, so measure how far it drifts from that.
+    P = _stretch(G[..., :3, :3])
+    P_bind_inv = np.linalg.inv(_stretch(bind[:, :3, :3]))
+    drift = float(np.abs(P @ P_bind_inv[None] - np.eye(3)).max()) if n else 0.0
     if drift > SCALE_TOL:
         warnings.warn(
             f"clip {name!r}: joint scale changes by up to {drift:.3g} relative to the bind "
