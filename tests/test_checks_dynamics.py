@@ -364,3 +364,16 @@ def test_support_distance_vectorised_matches_hull():
                 dynamics.distance_outside_hull(pts[t, on[t]], c[t]), abs=1e-12
             )
     assert np.sum(got == 0) > 20 and np.sum(got > 0) > 100  # both cases exercised
+
+
+def test_support_distance_many_points():
+    # more than 12 contact points per frame: the per-frame hull path (a spider's feet, a snake)
+    rng = np.random.default_rng(6)
+    pts = rng.normal(size=(20, 14, 2))
+    on = np.ones((20, 14), bool)
+    c = rng.normal(size=(20, 2)) * 3
+    got = dynamics.support_distance(pts, on, c)
+    sub = dynamics.support_distance(pts[:, :12], on[:, :12], c)  # the triangle path
+    assert np.all(got <= sub + 1e-12)  # more support points: never further outside
+    for t in range(20):
+        assert got[t] == pytest.approx(dynamics.distance_outside_hull(pts[t], c[t]), abs=1e-12)

@@ -250,8 +250,8 @@ def support_distance(
             out[frames] = np.linalg.norm(q - P[:, 0], axis=1)
             continue
         if n > 12:  # too many triangles: hull per frame
-            for i, t in enumerate(frames):
-                out[t] = distance_outside_hull(P[i], q[i])
+            for k, t in enumerate(frames):
+                out[t] = distance_outside_hull(P[k], q[k])
             continue
         i, j = np.triu_indices(n, 1)
         a, ab = P[:, i], P[:, j] - P[:, i]  # (Tg, npairs, 2)
