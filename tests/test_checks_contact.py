@@ -122,7 +122,7 @@ def test_sliding_feet_known_skating():
     np.testing.assert_allclose(r.series["slide_speed"], v, rtol=1e-9)
     assert r.summary["foot_skating_mm"] == pytest.approx(v / fps * 1000.0, rel=1e-9)  # 10 mm
     assert r.summary["foot_skating_scale"] == pytest.approx(0.010 / 0.9, rel=1e-9)
-    assert r.summary["foot_skating_ratio"] == 1.0  # 0.3 m/s > 0.1 * 0.9 m/s
+    assert r.summary["foot_skating_ratio"] == 1.0  # 0.3 m/s > 0.2 * 0.9 m/s
     # raise the skate threshold above the slide: nothing skates, contact unchanged
     r2 = contact.run(ctx, bodies=bodies, options=CheckOptions(skate_speed=0.31))
     assert r2.summary["foot_skating_ratio"] == 0.0
@@ -137,7 +137,7 @@ def test_half_the_frames_sliding_gives_ratio_one_half():
     x[20:] = 0.5 * (np.arange(20) + 1) / fps  # still for 20 frames, then 0.5 m/s
     q[:, 0] = x
     r = contact.run(CheckContext(m, q, fps), bodies=contact.resolve_contact_bodies(m)[0])
-    # frame 19's central difference sees half the step (0.25 m/s > 0.09): 21 of 40
+    # frame 19's central difference sees half the step (0.25 m/s > 0.18): 21 of 40
     assert r.summary["foot_skating_ratio"] == pytest.approx(21 / 40)
     sp = r.series["slide_speed"][:, 0]
     np.testing.assert_allclose(sp[:19], 0.0, atol=1e-12)

@@ -77,7 +77,8 @@ class CheckOptions:
         geometry is at most this far above the floor (default 3 % of scale: 2.6 cm for
         an 0.85 m human leg, 6 mm for a 0.2 m fox leg).
     skate_speed_rel, skate_speed : an in-contact body skates when its contact point
-        slides horizontally faster than this (default 0.1 scale/s: 8.5 cm/s for a human).
+        slides horizontally faster than this (default 0.2 scale/s: 18 cm/s for a human;
+        see :mod:`act_phys.checks.contact` for the measured justification).
     penetration_tolerance_rel, penetration_tolerance : a frame counts as penetrating
         the floor when the depth exceeds this (default 1 % of scale).
     ballistic_tolerance : a frame is airborne (ballistic, so not floating) when the
@@ -92,7 +93,7 @@ class CheckOptions:
 
     contact_height_rel: float = 0.03
     contact_height: float | None = None
-    skate_speed_rel: float = 0.1
+    skate_speed_rel: float = 0.2
     skate_speed: float | None = None
     penetration_tolerance_rel: float = 0.01
     penetration_tolerance: float | None = None

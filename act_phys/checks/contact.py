@@ -18,21 +18,26 @@ Lowest geometry
 Contact point and slide
     The contact point at frame ``t`` is the body-fixed (material) point that is lowest at
     ``t``. Its slide velocity is the central difference of *that same material point*
-    carried by the body's rigid motion to frames ``t-1`` and ``t+1`` (one-sided at the
-    ends), projected on the floor. Tracking the material point rather than "the lowest
-    point" matters: a foot rolling heel to toe moves its lowest point forward by a foot
-    length without slipping, and a flat capsule's lowest point flips between its ends
-    from one frame to the next; neither is skating. The ``contact:`` sites placed by
-    mjcf choose which bodies are contact bodies; they are not used as the slide point.
+    carried by the body's rigid motion to frames ``t-k`` and ``t+k``, projected on the
+    floor; ``k = round(fps/30)``, at least 1, clamped at the ends: a fixed ~1/30 s step,
+    so the speed does not depend on the frame rate and capture jitter at 120 fps is not
+    amplified. Tracking the material point rather than "the lowest point" matters: a
+    foot rolling heel to toe moves its lowest point forward by a foot length without
+    slipping, and a flat capsule's lowest point flips between its ends from one frame to
+    the next; neither is skating. The ``contact:`` sites placed by mjcf choose which
+    bodies are contact bodies; they are not used as the slide point.
 
 Metrics
     ``foot_skating_mm`` — mean horizontal slide per in-contact (body, frame), mm/frame
     (slide speed / fps); ``foot_skating_scale`` the same as a fraction of scale;
     ``foot_skating_ratio`` — share of all frames in which some in-contact body slides
-    faster than the skate speed (default 0.1·scale/s: 8.5 cm/s for a human, 2 cm/s for a
-    fox; a planted foot slides at zero, so anything clearly above capture noise — about
-    a millimetre per frame at 30 fps — is a visible slide, while GMD's 0.5 m/s counts only
-    gross skating and is human-specific).
+    faster than the skate speed, default 0.2·scale/s (18 cm/s for the 0.91 m CMU leg).
+    Why 0.2: a planted or rolling contact's material point does not slide at all, but
+    captured stance feet drift and jitter; on the clean CMU 01_01 capture the in-contact
+    slide speed has median 0.04·scale/s, 75th percentile 0.08 and 90th percentile
+    0.2·scale/s (the top decile being toe push-off and landing of its forward jumps), so
+    0.1·scale/s would flag ordinary capture drift. GMD's 0.5 m/s (0.55·scale/s for a human)
+    is measured on joint centres, which move fast at heel-off even without any slip.
 
 Default contact bodies (:func:`resolve_contact_bodies`)
     1. the bodies carrying ``contact:<body>`` sites (models built by ``mjcf.build``);
@@ -58,8 +63,10 @@ from act_phys.errors import InputError
 from act_phys.skeleton import FOOT_HINTS
 
 __all__ = [
+    "DIFFERENCE_TIME",
     "LowestGeometry",
     "body_geoms",
+    "difference_step",
     "geom_lowest",
     "lowest_geometry",
     "physical_bodies",
@@ -271,12 +278,26 @@ def lowest_geometry(ctx: CheckContext, bodies: Sequence[int] | NDArray[np.int64]
 # ---------------------------------------------------------------------- slide
 
 
+#: Time step of the finite differences of the contact and ground checks, s.
+DIFFERENCE_TIME = 1.0 / 30.0
+
+
+def difference_step(fps: float) -> int:
+    """Frames ``k`` spanned by one finite-difference step: ``round(fps / 30)``, at least 1.
+
+    Differencing over a fixed time (about 1/30 s) rather than one frame keeps speeds and
+    accelerations independent of the sampling rate: at 120 fps a 0.5 mm capture jitter
+    would otherwise read as 6 cm/s of slide and 7 m/s² of acceleration.
+    """
+    return max(1, round(fps * DIFFERENCE_TIME))
+
+
 def slide_velocity(ctx: CheckContext, low: LowestGeometry) -> NDArray[np.float64]:
     """(T, B, 2) horizontal velocity (m/s) of each body's contact point.
 
     The contact point at ``t`` is the material point lowest at ``t``; it is carried by
-    the body's rigid motion to ``t-1`` and ``t+1`` and differenced centrally (one-sided
-    at the ends).
+    the body's rigid motion to ``t-k`` and ``t+k`` (:func:`difference_step`, clamped at
+    the ends) and differenced centrally.
     """
     T, B = low.height.shape
     if T < 2 or B == 0:
@@ -285,9 +306,10 @@ def slide_velocity(ctx: CheckContext, low: LowestGeometry) -> NDArray[np.float64
     x = ctx.xpos[:, b]  # (T, B, 3)
     X = ctx.xmat[:, b].reshape(T, B, 3, 3)
     r = np.einsum("tbji,tbj->tbi", X, low.point - x)  # body-frame coordinates
+    k = difference_step(ctx.fps)
     t = np.arange(T)
-    lo = np.maximum(t - 1, 0)
-    hi = np.minimum(t + 1, T - 1)
+    lo = np.maximum(t - k, 0)
+    hi = np.minimum(t + k, T - 1)
     p_hi = x[hi] + np.einsum("tbij,tbj->tbi", X[hi], r)
     p_lo = x[lo] + np.einsum("tbij,tbj->tbi", X[lo], r)
     dt = ((hi - lo) / ctx.fps)[:, None, None]

@@ -15,11 +15,12 @@ Floating
     contact height above the floor) and the motion is not airborne by its vertical
     dynamics. Airborne (ballistic) means the whole-body centre of mass accelerates
     vertically at -g within ``ballistic_tolerance``·g (second differences of the CoM
-    height; the model's gravity). A jump's flight phase is therefore not floating, while
-    a body hanging in the air with a non-ballistic CoM is. The floating gap is the height
-    of the lowest geometry above the floor. ``floating_mm`` is the gap averaged over all
-    frames (0 in frames that do not float), as PhysDiff averages its Float; the maximum,
-    the mean over floating frames and the share of frames are reported beside it.
+    height over about 1/30 s; the model's gravity). A jump's flight phase is therefore
+    not floating, while a body hanging in the air with a non-ballistic CoM is. The
+    floating gap is the height of the lowest geometry above the floor. ``floating_mm``
+    is the gap averaged over all frames (0 in frames that do not float), as PhysDiff
+    averages its Float; the maximum, the mean over floating frames and the share of
+    frames are reported beside it.
 
 Floor
     ``z = 0`` of the motion's world unless a height is given; ``floor="auto"`` estimates
@@ -34,7 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from act_phys.checks.base import CheckContext, CheckOptions, FamilyResult
-from act_phys.checks.contact import lowest_geometry, physical_bodies
+from act_phys.checks.contact import difference_step, lowest_geometry, physical_bodies
 
 __all__ = ["ballistic_frames", "estimate_floor", "run"]
 
@@ -70,15 +71,18 @@ def estimate_floor(heights: NDArray[np.float64], contact_height: float) -> float
 
 def ballistic_frames(ctx: CheckContext, tolerance: float) -> NDArray[np.bool_]:
     """(T,) bool: the centre of mass falls freely (vertical acceleration = -g within
-    ``tolerance``·g). Needs 3 frames; the end frames copy their neighbours."""
+    ``tolerance``·g). Second differences over ``k`` frames (about 1/30 s,
+    :func:`~act_phys.checks.contact.difference_step`); the ends copy the nearest value.
+    Needs 3 frames."""
     T = ctx.num_frames
     g = float(np.linalg.norm(ctx.model.opt.gravity))
     if T < 3 or g <= 0:
         return np.zeros(T, bool)
     z = ctx.com[:, 2]
+    k = min(difference_step(ctx.fps), (T - 1) // 2)
     a = np.empty(T)
-    a[1:-1] = (z[2:] - 2.0 * z[1:-1] + z[:-2]) * ctx.fps**2
-    a[0], a[-1] = a[1], a[-2]
+    a[k:-k] = (z[2 * k :] - 2.0 * z[k:-k] + z[: -2 * k]) * (ctx.fps / k) ** 2
+    a[:k], a[-k:] = a[k], a[-k - 1]
     return np.abs(a + g) <= tolerance * g
 
 
