@@ -1090,3 +1090,44 @@ def test_pygltflib_reads_what_the_builder_wrote(rig_path):
     g = pygltflib.GLTF2().load(str(rig_path))
     assert [n.name for n in g.nodes] == ["root", "tip", "Body", "Armature"]
     assert [a.name for a in g.animations] == ["Cubic", "Linear", "Step"]
+
+
+def _leaves(obj, path=()):
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            if k != "uri":
+                yield from _leaves(v, (*path, k))
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            yield from _leaves(v, (*path, i))
+    else:
+        yield path
+
+
+@pytest.mark.filterwarnings("ignore:overflow:RuntimeWarning")
+def test_fuzzed_json_raises_only_format_error(tmp_path):
+    """Random type and value corruptions of the tiny rig's JSON: the reader either reads
+    it or raises FormatError naming the file, never another exception."""
+    good = two_bone().save(tmp_path / "good.gltf", "datauri")
+    base = json.loads(good.read_text())
+    leaves = list(_leaves(base))
+    rng = np.random.default_rng(0)
+    junk = [None, -1, 7, 10**9, "x", [], {}, 1.5, True, [1, 2], -0.0, 1e308]
+    outcomes = {"read": 0, "FormatError": 0}
+    for trial in range(150):
+        doc = json.loads(json.dumps(base))
+        for _ in range(int(rng.integers(1, 4))):
+            path = leaves[int(rng.integers(len(leaves)))]
+            target = doc
+            for key in path[:-1]:
+                target = target[key]
+            target[path[-1]] = junk[int(rng.integers(len(junk)))]
+        p = tmp_path / f"fuzz{trial}.gltf"
+        p.write_text(json.dumps(doc))
+        try:
+            read_gltf(p, fps=10.0)
+            outcomes["read"] += 1
+        except FormatError as e:
+            assert e.path == str(p)
+            outcomes["FormatError"] += 1
+    assert outcomes["FormatError"] > 50  # most corruptions are caught, none escape

@@ -69,13 +69,14 @@ its non-joint ancestors (an animated armature node) move the root.
 from __future__ import annotations
 
 import base64
+import contextlib
 import dataclasses
 import json
 import os
 import struct
 import urllib.parse
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -85,7 +86,7 @@ import trimesh
 from numpy.typing import NDArray
 
 from act_phys.asset import SkinnedAsset
-from act_phys.errors import FormatError, InputError
+from act_phys.errors import FormatError, InputError, MotionError, SkeletonError
 from act_phys.motion import Motion
 from act_phys.rotations import (
     matrix_to_quat,
@@ -138,6 +139,8 @@ _SUPPORTED_EXTENSIONS = {
 _GLB_MAGIC = b"glTF"
 #: Node id of a root joint added at the world origin (skin joints without a common node).
 _SYNTHETIC = -2
+#: Refuse clips longer than this many frames (a corrupt key time would exhaust memory).
+_MAX_FRAMES = 1_000_000
 
 
 # ---------------------------------------------------------------------- document
@@ -153,6 +156,9 @@ def _build(cls: type, obj: object, where: str) -> object:
     if not isinstance(obj, dict):
         raise ValueError(f"{where} must be a JSON object, got {type(obj).__name__}")
     if cls is pygltflib.Attributes:
+        for key, val in obj.items():
+            if not _is_int(val):
+                raise ValueError(f"{where}.{key} must be an accessor index, got {val!r}")
         return pygltflib.Attributes(**obj)
     nested = _NESTED.get(cls, {})
     kwargs = {}
@@ -170,8 +176,66 @@ def _build(cls: type, obj: object, where: str) -> object:
             val = [_build(sub[0], v, f"{where}.{key}[{i}]") for i, v in enumerate(val)]
         elif sub is not None:
             val = _build(sub, val, f"{where}.{key}")
+        elif key in _FIELD_KINDS and not _FIELD_KINDS[key](val):
+            raise ValueError(f"{where}.{key} has the wrong type: {val!r}")
         kwargs[key] = val
     return cls(**kwargs)
+
+
+def _is_int(v: object) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_num(v: object) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _list_of(check: Callable[[object], bool]) -> Callable[[object], bool]:
+    return lambda v: isinstance(v, list) and all(check(x) for x in v)
+
+
+#: JSON types of the glTF properties the reader uses (the spec's schema, by name; a
+#: name that is an object somewhere is converted through _NESTED first).
+_FIELD_KINDS = {
+    **dict.fromkeys(
+        (
+            "buffer",
+            "bufferView",
+            "byteLength",
+            "byteOffset",
+            "byteStride",
+            "componentType",
+            "count",
+            "indices",
+            "input",
+            "inverseBindMatrices",
+            "material",
+            "mesh",
+            "mode",
+            "node",
+            "output",
+            "sampler",
+            "scene",
+            "skeleton",
+            "skin",
+            "target",
+            "camera",
+        ),
+        _is_int,
+    ),
+    **dict.fromkeys(("children", "joints", "nodes"), _list_of(_is_int)),
+    **dict.fromkeys(
+        ("translation", "rotation", "scale", "matrix", "min", "max", "weights"), _list_of(_is_num)
+    ),
+    **dict.fromkeys(
+        ("name", "type", "path", "interpolation", "uri", "version", "generator"),
+        lambda v: isinstance(v, str),
+    ),
+    **dict.fromkeys(
+        ("extensionsUsed", "extensionsRequired"), _list_of(lambda v: isinstance(v, str))
+    ),
+    "normalized": lambda v: isinstance(v, bool),
+}
 
 
 _FIELDS: dict[type, set[str]] = {}
@@ -245,11 +309,14 @@ def _load_document(path: Path) -> pygltflib.GLTF2:
         obj = json.loads(text.decode("utf-8-sig"))
         if not isinstance(obj, dict) or not isinstance(obj.get("asset"), dict):
             raise ValueError("JSON without the required 'asset' object")
-        doc = _build(pygltflib.GLTF2, obj, "glTF")
     except (ValueError, TypeError, UnicodeDecodeError, struct.error) as e:
         raise FormatError(
             f"not a readable glTF 2.0 file (neither GLB nor glTF JSON): {e}", path=path
         ) from None
+    try:
+        doc = _build(pygltflib.GLTF2, obj, "glTF")
+    except (ValueError, TypeError) as e:
+        raise FormatError(f"invalid glTF: {e}", path=path) from None
     assert isinstance(doc, pygltflib.GLTF2)
     if blob is not None:
         doc.set_binary_blob(blob)
@@ -279,7 +346,9 @@ def _animation_names(doc: pygltflib.GLTF2) -> list[str]:
 
 def list_clips(path: str | os.PathLike[str]) -> list[str]:
     """Animation names in ``path`` (file order), without decoding any buffer."""
-    return _animation_names(_load_document(Path(path)))
+    p = Path(path)
+    with _malformed_as_format_error(p):
+        return _animation_names(_load_document(p))
 
 
 class _Reader:
@@ -333,7 +402,9 @@ class _Reader:
         bv = views[v]
         data = self.buffer(bv.buffer)
         start = bv.byteOffset or 0
-        if bv.byteLength is None or start + bv.byteLength > len(data):
+        if bv.byteLength is None or start < 0 or bv.byteLength < 0:
+            raise self.fail(f"{what}: bufferView {v} has a bad byteOffset/byteLength")
+        if start + bv.byteLength > len(data):
             raise self.fail(f"{what}: bufferView {v} runs past the end of buffer {bv.buffer}")
         return data, start, bv.byteLength, bv.byteStride
 
@@ -343,6 +414,8 @@ class _Reader:
         data, start, length, stride = self._view_bytes(view, what)
         item = np.dtype(dtype).itemsize * n
         stride = stride or item
+        if stride < item:
+            raise self.fail(f"{what}: byteStride {stride} is smaller than an element ({item})")
         if count == 0:
             return np.zeros((0, n), dtype=dtype)
         need = offset + stride * (count - 1) + item
@@ -826,6 +899,11 @@ def node_rest_vs_bind(path: str | os.PathLike[str]) -> dict[str, float]:
     from reproducing the bind pose rigidly) and ``joint`` (the worst joint by position).
     """
     p = Path(path)
+    with _malformed_as_format_error(p):
+        return _node_rest_vs_bind(p)
+
+
+def _node_rest_vs_bind(p: Path) -> dict[str, float]:
     doc = _load_document(p)
     reader = _Reader(doc, p)
     _, skin_index = _pick_mesh_nodes(doc, p)
@@ -1051,7 +1129,11 @@ def read_gltf(
         non-uniform or mirroring node scales. Bad arguments raise InputError.
     """
     p = Path(path)
-    s = 1.0 if scale is None else float(scale)
+    try:
+        s = 1.0 if scale is None else float(scale)
+        fps = float(fps)
+    except (TypeError, ValueError):
+        raise InputError(f"scale and fps must be numbers, got {scale!r} and {fps!r}") from None
     if not np.isfinite(s) or s <= 0:
         raise InputError(f"scale must be positive and finite, got {scale}")
     if not np.isfinite(fps) or fps <= 0:
@@ -1059,8 +1141,30 @@ def read_gltf(
     up_axis = str(up).upper()
     if up_axis not in ("Y", "Z"):
         raise InputError(f"up must be 'Y' or 'Z', got {up!r}")
-    C = Y_UP_TO_Z_UP if up_axis == "Y" else np.eye(3)
+    if clips is not None and (isinstance(clips, str) or not all(isinstance(c, str) for c in clips)):
+        raise InputError(f"clips must be a sequence of clip names, got {clips!r}")
+    with _malformed_as_format_error(p):
+        return _read(p, s, fps, None if clips is None else list(clips), up_axis)
 
+
+#: What Python raises on JSON of the wrong shape (a string where a number belongs, an
+#: index past a list's end) deep inside the reader; reported as a FormatError.
+_MALFORMED = (TypeError, ValueError, KeyError, IndexError, AttributeError, OverflowError)
+
+
+@contextlib.contextmanager
+def _malformed_as_format_error(path: Path) -> Iterator[None]:
+    try:
+        yield
+    except (SkeletonError, MotionError) as e:
+        # The file's numbers made an invalid skeleton or clip (e.g. overflowing to inf).
+        raise FormatError(str(e), path=path) from e
+    except _MALFORMED as e:
+        raise FormatError(f"malformed glTF ({type(e).__name__}: {e})", path=path) from e
+
+
+def _read(p: Path, s: float, fps: float, clips: list[str] | None, up_axis: str) -> SkinnedAsset:
+    C = Y_UP_TO_Z_UP if up_axis == "Y" else np.eye(3)
     doc = _load_document(p)
     reader = _Reader(doc, p)
     mesh_nodes, skin_index = _pick_mesh_nodes(doc, p)
@@ -1211,6 +1315,12 @@ def _sample_clip(
         t0 = t1 = 0.0
     # float32 key times: allow 1e-3 frame of round-off before dropping the last frame.
     n = int(np.floor((t1 - t0) * fps + 1e-3)) + 1
+    if n > _MAX_FRAMES:
+        raise FormatError(
+            f"animation {name!r} spans {t1 - t0:.6g} s: {n} frames at {fps:g} fps exceeds "
+            f"{_MAX_FRAMES}",
+            path=skeleton.source.path,
+        )
     t = t0 + np.arange(n) / fps
     values = {
         (c.node, c.path): sample_sampler(
