@@ -295,8 +295,8 @@ def _split_glb(data: bytes) -> tuple[bytes, bytes | None]:
     return json_chunk, bin_chunk
 
 
-def _load_document(path: Path) -> pygltflib.GLTF2:
-    """Parse a GLB or .gltf file (sniffed by content, not extension)."""
+def _load_json(path: Path) -> tuple[dict, bytes | None]:
+    """The JSON object and GLB binary chunk of a GLB or .gltf file (sniffed by content)."""
     try:
         data = path.read_bytes()
     except OSError as e:
@@ -313,6 +313,23 @@ def _load_document(path: Path) -> pygltflib.GLTF2:
         raise FormatError(
             f"not a readable glTF 2.0 file (neither GLB nor glTF JSON): {e}", path=path
         ) from None
+    version = obj["asset"].get("version")
+    if not isinstance(version, str) or not version.startswith("2"):
+        raise FormatError(f"glTF version {version!r} is not supported (need 2.x)", path=path)
+    required = obj.get("extensionsRequired") or []
+    if not isinstance(required, list):
+        raise FormatError("invalid glTF: extensionsRequired must be a list", path=path)
+    unsupported = sorted({str(e) for e in required} - _SUPPORTED_EXTENSIONS)
+    if unsupported:
+        raise FormatError(
+            f"file requires glTF extensions act-phys cannot decode: {unsupported}", path=path
+        )
+    return obj, blob
+
+
+def _load_document(path: Path) -> pygltflib.GLTF2:
+    """Parse a GLB or .gltf file into pygltflib's object model."""
+    obj, blob = _load_json(path)
     try:
         doc = _build(pygltflib.GLTF2, obj, "glTF")
     except (ValueError, TypeError) as e:
@@ -320,22 +337,16 @@ def _load_document(path: Path) -> pygltflib.GLTF2:
     assert isinstance(doc, pygltflib.GLTF2)
     if blob is not None:
         doc.set_binary_blob(blob)
-    version = str(getattr(doc.asset, "version", "") or "")
-    if not version.startswith("2"):
-        raise FormatError(f"glTF version {version!r} is not supported (need 2.x)", path=path)
-    unsupported = sorted(set(doc.extensionsRequired or []) - _SUPPORTED_EXTENSIONS)
-    if unsupported:
-        raise FormatError(
-            f"file requires glTF extensions act-phys cannot decode: {unsupported}", path=path
-        )
     return doc
 
 
-def _animation_names(doc: pygltflib.GLTF2) -> list[str]:
-    """Unique clip names in file order (``animation_<i>`` for unnamed ones)."""
+def _animation_names(animations: Sequence[object]) -> list[str]:
+    """Unique clip names in file order (``animation_<i>`` for unnamed ones); takes
+    pygltflib Animations or their JSON objects."""
     out: list[str] = []
-    for i, a in enumerate(doc.animations or []):
-        name = (a.name or "").strip() or f"animation_{i}"
+    for i, a in enumerate(animations):
+        raw = a.get("name") if isinstance(a, dict) else getattr(a, "name", None)
+        name = (raw.strip() if isinstance(raw, str) else "") or f"animation_{i}"
         base, k = name, 1
         while name in out:
             k += 1
@@ -345,10 +356,13 @@ def _animation_names(doc: pygltflib.GLTF2) -> list[str]:
 
 
 def list_clips(path: str | os.PathLike[str]) -> list[str]:
-    """Animation names in ``path`` (file order), without decoding any buffer."""
+    """Animation names in ``path`` (file order), from its JSON alone (milliseconds)."""
     p = Path(path)
-    with _malformed_as_format_error(p):
-        return _animation_names(_load_document(p))
+    obj, _ = _load_json(p)
+    animations = obj.get("animations") or []
+    if not isinstance(animations, list):
+        raise FormatError("invalid glTF: animations must be a list", path=p)
+    return _animation_names(animations)
 
 
 class _Reader:
@@ -1238,7 +1252,7 @@ def _read(p: Path, s: float, fps: float, clips: list[str] | None, up_axis: str) 
     tm = trimesh.Trimesh(vertices=vertices, faces=mesh.faces, vertex_normals=normals, process=False)
 
     # -------- clips
-    names = _animation_names(doc)
+    names = _animation_names(doc.animations or [])
     wanted = names if clips is None else list(clips)
     missing = [c for c in wanted if c not in names]
     if missing:
