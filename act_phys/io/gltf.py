@@ -12,7 +12,7 @@ What is read
   by the skin's inverse bind matrices (IBMs), not the nodes' own TRS: that is the pose in
   which the mesh was bound, so linear-blend skinning at the skeleton's rest pose
   reproduces the rest mesh. (In the bundled Mesh2Motion assets both agree to float32
-  round-off, ~2e-6 m; :func:`node_rest_vs_bind` measures it for any file.)
+  round-off, < 3e-6 m and < 4e-7 rad; :func:`node_rest_vs_bind` measures any file.)
 - Transforms of non-joint ancestors (armature node, scene root, a 0.01 scale, a Y-up
   fix) are part of the joints' world transforms, so they are baked into the root's
   offset and rest rotation and, for scale, into every offset; animated ancestors are
@@ -28,8 +28,9 @@ glTF is +Y up, metres. A world point ``p`` maps to act-phys's Z-up world as
 rotation becomes ``C · R`` and its position ``s · C · t``, so joints' local frames and
 the children's local rotations are the file's, and only the root's rest rotation and
 per-frame rotation/position carry ``C``. The mesh and the inverse bind matrices are
-converted consistently (``IBM' = diag(s, 1) · IBM · diag(s·C, 1)⁻¹``). ``up="Z"``
-skips the axis change for files exported Z-up.
+converted consistently (``IBM' = diag(s, 1) · IBM · diag(s·C, 1)⁻¹``; the asset stores
+the inverse of the skeleton's rigid rest transforms, which is that up to the scale
+round-off below). ``up="Z"`` skips the axis change for files exported Z-up.
 
 Scale
 -----
@@ -39,8 +40,10 @@ and per-frame translations) and each joint's world rotation is the polar-decompo
 rotation of its world matrix. Node scales whose components differ by more than
 :data:`SCALE_TOL` relative (non-uniform scale), or that are not positive (mirroring),
 raise :class:`FormatError` naming the node. Smaller anisotropy is treated as exporter
-round-off (Blender writes scales such as ``(1, 1, 1.000026)``); it displaces skinned
-vertices by at most about ``SCALE_TOL ×`` their distance to the joint. A joint whose
+round-off (Blender writes scales such as ``(1, 1, 1.000026)``): rigid skinning then
+departs from the file's own (scaled) skinning by the change of a joint's stretch since
+the bind pose times the vertex's distance to it — at most 1.8e-5 of the skeleton's
+scale over every clip of the bundled assets, whose joint origins stay exact. A joint whose
 *animated* scale departs from its bind scale (squash and stretch) keeps exact joint
 origins, but the mesh bound to it is moved rigidly (not scaled); a warning says so.
 
@@ -58,12 +61,15 @@ Each animation becomes a :class:`~act_phys.motion.Motion` named after it (unname
 start at 0. LINEAR (slerp for rotations), STEP and CUBICSPLINE (Hermite with the stored
 in/out tangents, quaternions renormalised) samplers are supported; outside a sampler's
 key range its first/last value holds. Nodes without a channel keep their node TRS.
-Morph-target ``weights`` channels are ignored. A clip whose translation (or scale)
-channels below the root joint leave their nodes' rest values (by more than
-:data:`TRANSLATION_TOL` × the skeleton's scale) carries ``Motion.translations``: the
-exact per-frame local translations of every joint, from the node chain. Otherwise it is
-``None`` and the skeleton's bind-pose offsets apply. Channels on the root joint and on
-its non-joint ancestors (an animated armature node) move the root.
+Morph-target ``weights`` channels are ignored. A clip whose translation channels below
+the root joint leave their nodes' rest values (by more than :data:`TRANSLATION_TOL` ×
+the skeleton's scale), or whose scale channels leave theirs, carries
+``Motion.translations``: the exact per-frame local translations of every joint, from the
+node chain. Otherwise it is ``None`` and the skeleton's bind-pose offsets apply.
+Translation and rotation channels on the root joint and on its non-joint ancestors (an
+animated armature node) move the root. (Every clip of the bundled assets carries
+translations: their hips translate under a static ``root`` joint, and their scale
+channels hold exporter noise.)
 """
 
 from __future__ import annotations
@@ -1342,22 +1348,23 @@ def _sample_clip(
         )
         for c in chans
     }
-    world = _world_matrices(rig, rest, n, values)
-    G = _joint_world(rig, world, n)
-    Gw = _to_world(G, C, s)
-    # A joint whose own stretch departs from its bind stretch cannot be skinned rigidly.
-    # The mesh moves rigidly with each joint; it is exact while the joint's stretch (its
-    # world scale) equals its bind stretch, so measure how far it drifts from that.
-    P = _stretch(G[..., :3, :3])
+    G = _joint_world(rig, _world_matrices(rig, rest, n, values), n)
+    L = G[..., :3, :3]
+    R_gltf = _polar(L)
+    # The mesh moves rigidly with each joint: exact while the joint's stretch P (its
+    # world scale, L = R·P) equals its bind stretch; warn when it drifts from that.
+    P = np.swapaxes(R_gltf, -1, -2) @ L
     P_bind_inv = np.linalg.inv(_stretch(bind[:, :3, :3]))
     drift = float(np.abs(P @ P_bind_inv[None] - np.eye(3)).max()) if n else 0.0
     if drift > SCALE_TOL:
         warnings.warn(
             f"clip {name!r}: joint scale changes by up to {drift:.3g} relative to the bind "
             "pose; joint positions follow it, the mesh bound to those joints is not scaled",
-            stacklevel=3,
+            stacklevel=4,
         )
-    R, pos = _rigid(Gw)
+    # Into act-phys's world (see _to_world): rotate by C, translate in metres.
+    R = C @ R_gltf
+    pos = s * (G[..., :3, 3] @ C.T)
     Rl, tl = _local_from_world(R, pos, rig.parents)
     q = _continuous(matrix_to_quat(Rl))
     trans = None
