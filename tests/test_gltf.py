@@ -380,34 +380,18 @@ def test_node_rest_pose_equals_bind_pose_to_float32(assets, name):
 @pytest.mark.parametrize("name", list(ASSETS))
 def test_clip_follows_gltf_reference(name):
     """Along a clip sampled between keys (47 fps), against the spec's evaluation:
-    joint origins exact; the mesh exact against rigid joint transforms; against the
-    file's raw (slightly scaled) matrices within the bound the scale noise allows."""
+    joint origins and rigid skinning exact; against the file's raw, slightly scaled
+    matrices within the bound that scale noise allows."""
     clip = REFERENCE_CLIP[name]
     a = read_gltf(asset_path(name), fps=47.0, clips=[clip])
     m = a.clips[clip]
+    assert m.translations is not None  # the hips translate in every bundled clip
     frames = np.linspace(0, m.num_frames - 1, 5).round().astype(int)
+    sub = Motion(a.skeleton, m.fps, m.root_pos[frames], m.rotations[frames], m.translations[frames])
     ref = Reference(asset_path(name))
-    times = ref.start(clip) + frames / 47.0
-    G = ref.joint_world(clip, times)
-    scale = a.skeleton.scale
-    idx = joint_index(a, ref)
-    sub = m.slice(0, None)  # all frames, then pick
-    pos = sub.positions()[frames]
-    np.testing.assert_allclose(pos[:, idx], G[..., :3, 3] @ C.T, atol=1e-9 * scale)
-    ours = a.skin(
-        Motion(
-            a.skeleton,
-            m.fps,
-            m.root_pos[frames],
-            m.rotations[frames],
-            None if m.translations is None else m.translations[frames],
-        )
-    )
-    rigid_ref = ref.skin_vertices(polar(G), np.linalg.inv(polar(np.linalg.inv(ref.ibm)))) @ C.T
-    assert np.linalg.norm(ours - rigid_ref, axis=-1).max() < 1e-6 * scale
+    G = ref.joint_world(clip, ref.start(clip) + frames / 47.0)
     # The file's matrices carry exporter scale noise (singular values 1 ± σ); rigid bones
     # cannot follow it, and the vertex error is bounded by ~2σ times the lever arm.
-    raw_ref = ref.skin_vertices(G) @ C.T
     sv = np.concatenate(
         [
             np.linalg.svd(G[..., :3, :3], compute_uv=False).ravel(),
@@ -415,11 +399,10 @@ def test_clip_follows_gltf_reference(name):
         ]
     )
     sigma = np.abs(sv - 1).max()
+    assert 0 < sigma < 1e-4
     bind_pos = np.linalg.inv(ref.ibm)[:, :3, 3]
     lever = np.linalg.norm(ref.v[:, None] - bind_pos[ref.j], axis=-1).max()
-    err = np.linalg.norm(ours - raw_ref, axis=-1).max()
-    assert sigma < 1e-4
-    assert err <= 2.1 * sigma * lever + 1e-9 * scale
+    assert_follows(a, sub, ref, G, raw_tol=2.1 * sigma * lever + 1e-9 * a.skeleton.scale)
 
 
 def test_linear_rotation_is_slerp_between_keys():
@@ -835,25 +818,36 @@ def test_gltf_json_with_datauri_or_external_buffer(tmp_path, rig_path, form):
 
 
 def test_weights_decoding_second_set_and_orphans(tmp_path):
-    b = two_bone(extra_attrs=True, mesh_under_tip=True)
-    a = read_gltf(b.save(tmp_path / "w.glb"))
-    ref_doc, _ = ref_load(tmp_path / "w.glb")
-    assert a.skin_joints.shape == (24, 8)
-    np.testing.assert_allclose(a.skin_weights.sum(1), 1.0, atol=1e-12)
-    v = 3  # root weight 1 - w_tip, tip w_tip (set 0, ×0.7 in bytes), tip 0.3 (set 1)
-    w0 = np.round(np.array([1.0, 0.0]) * 0.7 * 255) / 255  # u = 3/11 < 0.6: all root
-    w1 = np.round(0.3 * 65535) / 65535
-    total = w0.sum() + w1
-    by_joint = {0: 0.0, 1: 0.0}
-    for j, w in zip(a.skin_joints[v], a.skin_weights[v], strict=True):
-        if w > 0:
-            by_joint[int(j)] += w
-    np.testing.assert_allclose(by_joint[0], w0[0] / total, atol=1e-12)
-    np.testing.assert_allclose(by_joint[1], w1 / total, atol=1e-12)
-    # Vertex 7 carries no weight: bound to the mesh node's joint ancestor, the tip.
-    assert a.skin_joints[7, 0] == a.skeleton.index("tip") and a.skin_weights[7, 0] == 1.0
+    """WEIGHTS_0 as normalised UNSIGNED_BYTE (×0.7), WEIGHTS_1 as normalised
+    UNSIGNED_SHORT (0.3 on the tip), skin joints listed tip-first, one vertex without
+    weight: per-joint weights equal the reference decoding, renormalised."""
+    path = two_bone(extra_attrs=True, mesh_under_tip=True).save(tmp_path / "w.glb")
+    a = read_gltf(path)
+    doc, blob = ref_load(path)
+    attrs = doc["meshes"][0]["primitives"][0]["attributes"]
+    V, J = len(a.mesh.vertices), a.skeleton.num_joints
+    skin_to_skeleton = [
+        a.skeleton.index(doc["nodes"][n]["name"]) for n in doc["skins"][0]["joints"]
+    ]
+    expect = np.zeros((V, J))
+    for k in (0, 1):
+        jk = ref_acc(doc, blob, attrs[f"JOINTS_{k}"]).astype(int)
+        wk = ref_acc(doc, blob, attrs[f"WEIGHTS_{k}"])
+        for c in range(4):
+            np.add.at(expect, (np.arange(V), np.take(skin_to_skeleton, jk[:, c])), wk[:, c])
+    total = expect.sum(1)
+    assert total[7] == 0 and np.all(total[np.arange(V) != 7] > 0.99)
+    expect[7, a.skeleton.index("tip")] = 1.0  # orphan → the mesh node's joint ancestor
+    expect /= expect.sum(1, keepdims=True)
+    got = np.zeros((V, J))
+    live = a.skin_joints >= 0
+    np.add.at(got, (np.nonzero(live)[0], a.skin_joints[live]), a.skin_weights[live])
+    np.testing.assert_allclose(got, expect, atol=1e-12)
+    assert a.skin_joints.shape == (V, 8)
     assert np.all(a.skin_joints[a.skin_weights == 0] == -1)
-    assert "JOINTS_1" in ref_doc["meshes"][0]["primitives"][0]["attributes"]
+    # Not trivially normalised: set 0 alone sums to ~0.7 for every weighted vertex.
+    w0 = ref_acc(doc, blob, attrs["WEIGHTS_0"]).sum(1)
+    np.testing.assert_allclose(w0[np.arange(V) != 7], 0.7, atol=3e-3)
 
 
 def test_sparse_positions(tmp_path):
