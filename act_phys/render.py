@@ -26,10 +26,12 @@ Looks
 -----
 Changes are made on a copy of the model, never on the caller's: geoms of the contact
 bodies (those carrying a ``contact:<body>`` site, or a given list) are coloured
-:data:`CONTACT_RGBA`; plain grey body geoms get :data:`BODY_RGBA`; a floor plane
+:data:`CONTACT_RGBA`, and so is the bone leading into a contact body whose own
+geometry is tiny (a leg-tip sphere); plain grey body geoms get :data:`BODY_RGBA`; a floor plane
 without a texture is tinted and gets a grid of lines drawn around the character, so
-sliding feet and travel are visible; the shadow map is capped at 2048² (the default
-4096² costs ~3× the frame time in software GL).
+sliding feet and travel are visible; directional lights shine straight down from
+above the character (shadows under the feet show contact); the shadow map is capped
+at 2048² (the default 4096² costs ~3× the frame time in software GL).
 """
 
 from __future__ import annotations
@@ -254,13 +256,41 @@ def _floor_geoms(model: mujoco.MjModel) -> list[int]:
     return [
         g
         for g in range(model.ngeom)
-        if model.geom_bodyid[g] == 0 and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_PLANE
+        if model.geom_bodyid[g] == 0 and int(model.geom_type[g]) == int(mujoco.mjtGeom.mjGEOM_PLANE)
     ]
 
 
 def _has_texture(model: mujoco.MjModel, geom: int) -> bool:
     mat = int(model.geom_matid[geom])
     return mat >= 0 and bool(np.any(model.mat_texid[mat] >= 0))
+
+
+def _incoming_bones(model: mujoco.MjModel, bodies: Sequence[int]) -> list[int]:
+    """Capsule/cylinder geoms of each body's parent that end at the body, for bodies
+    whose own geometry is small next to that bone (a spider's leg tip carries only a
+    few-millimetre sphere; colouring it alone would be invisible)."""
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    by_body: dict[int, list[int]] = {}
+    for g in range(model.ngeom):
+        by_body.setdefault(int(model.geom_bodyid[g]), []).append(g)
+    out = []
+    line_types = (int(mujoco.mjtGeom.mjGEOM_CAPSULE), int(mujoco.mjtGeom.mjGEOM_CYLINDER))
+    for b in bodies:
+        parent = int(model.body_parentid[b])
+        if parent == 0:
+            continue
+        own = max((float(model.geom_rbound[g]) for g in by_body.get(b, [])), default=0.0)
+        for g in by_body.get(parent, []):
+            if int(model.geom_type[g]) not in line_types:
+                continue
+            radius, half = float(model.geom_size[g, 0]), float(model.geom_size[g, 1])
+            axis = data.geom_xmat[g].reshape(3, 3)[:, 2]
+            ends = data.geom_xpos[g] + np.outer((-half, half), axis)
+            near = np.min(np.linalg.norm(ends - data.xpos[b], axis=1)) <= radius + 1e-9
+            if near and own < 0.5 * half:
+                out.append(g)
+    return out
 
 
 def _styled_copy(
@@ -272,11 +302,12 @@ def _styled_copy(
     m.vis.global_.offheight = max(int(m.vis.global_.offheight), height)
     m.vis.quality.shadowsize = min(int(m.vis.quality.shadowsize), _MAX_SHADOW)
     hl = set(highlight)
+    extra = set(_incoming_bones(m, sorted(hl)))
     for g in range(m.ngeom):
         body = int(m.geom_bodyid[g])
         if body == 0:
             continue
-        if body in hl:
+        if body in hl or g in extra:
             m.geom_rgba[g] = CONTACT_RGBA
             m.geom_matid[g] = -1  # a material would override the colour
         elif m.geom_matid[g] < 0 and np.allclose(m.geom_rgba[g], _DEFAULT_GREY):
@@ -333,28 +364,54 @@ def _nice(x: float) -> float:
     return 10**k
 
 
-def _kinematic_pass(
-    model: mujoco.MjModel, qpos: NDArray[np.float64]
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Per frame: whole-body CoM (T, 3) and the points to keep in view (T, P, 3)."""
-    data = mujoco.MjData(model)
-    bodies = np.arange(1, model.nbody)
-    geoms = np.array([g for g in range(model.ngeom) if model.geom_bodyid[g] != 0], dtype=int)
-    T = qpos.shape[0]
-    com = np.empty((T, 3))
-    pts = np.empty((T, len(bodies) + 2 * len(geoms), 3))
-    # Top and bottom of each geom's bounding sphere: height matters most on screen.
-    reach = np.zeros((len(geoms), 3))
-    reach[:, 2] = model.geom_rbound[geoms]
-    massive = model.body_mass[1:].sum() > 0
-    for t in range(T):
-        data.qpos[:] = qpos[t]
-        mujoco.mj_kinematics(model, data)
-        mujoco.mj_comPos(model, data)
-        com[t] = data.subtree_com[0] if massive else data.xpos[bodies].mean(axis=0)
-        gp = data.geom_xpos[geoms]
-        pts[t] = np.concatenate((data.xpos[bodies], gp + reach, gp - reach), axis=0)
-    return com, pts
+_CORNERS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+
+
+class _Points:
+    """World points that must stay in view: body origins and the corners of every body
+    geom's bounding box (``geom_aabb``), per frame."""
+
+    def __init__(self, model: mujoco.MjModel) -> None:
+        self.model = model
+        self.data = mujoco.MjData(model)
+        self.bodies = np.arange(1, model.nbody)
+        self.geoms = np.array(
+            [g for g in range(model.ngeom) if model.geom_bodyid[g] != 0], dtype=np.int64
+        )
+        aabb = model.geom_aabb[self.geoms].reshape(-1, 6)
+        self.local = aabb[:, None, :3] + _CORNERS[None] * aabb[:, None, 3:]  # (G, 8, 3)
+        self.massive = float(model.body_mass[1:].sum()) > 0
+
+    def pose(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Set ``q``; return the whole-body centre of mass (3,), m."""
+        d = self.data
+        d.qpos[:] = q
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_comPos(self.model, d)
+        return (d.subtree_com[0] if self.massive else d.xpos[self.bodies].mean(axis=0)).copy()
+
+    def points(self) -> NDArray[np.float64]:
+        """(P, 3) points of the current pose."""
+        d = self.data
+        g = self.geoms
+        R = d.geom_xmat[g].reshape(-1, 3, 3)
+        corners = d.geom_xpos[g][:, None, :] + np.einsum("gij,gkj->gki", R, self.local)
+        return np.concatenate((d.xpos[self.bodies], corners.reshape(-1, 3)), axis=0)
+
+
+def _smooth(x: NDArray[np.float64], sigma: float) -> NDArray[np.float64]:
+    """Gaussian smoothing along time that keeps a linear trend at the ends (padding by
+    point reflection), so a camera following steady travel does not lag at the ends."""
+    from scipy.ndimage import gaussian_filter1d
+
+    T = x.shape[0]
+    if T < 3 or sigma <= 0:
+        return x.copy()
+    n = int(min(T - 1, math.ceil(4 * sigma)))
+    left = 2 * x[0] - x[n:0:-1]
+    right = 2 * x[-1] - x[-2 : -n - 2 : -1]
+    padded = np.concatenate((left, x, right), axis=0)
+    return gaussian_filter1d(padded, sigma, axis=0, mode="nearest")[n : n + T]
 
 
 def camera_path(
@@ -365,36 +422,51 @@ def camera_path(
     width: int = 640,
     height: int = 480,
     elevation: float = -18.0,
-    smooth_s: float = 0.5,
-    fill: float = 0.8,
+    smooth_s: float = 0.3,
+    fill: float = 0.85,
 ) -> CameraPath:
     """A camera that follows the character over the whole of ``qpos``.
 
     The lookat is the whole-body centre of mass smoothed in time (Gaussian, σ =
     ``smooth_s`` seconds) so gait bobbing does not shake the picture; the azimuth
-    looks at the side of the direction of travel (or of the body's long horizontal
-    axis for motion in place), turned 30° toward the front; the distance is the
-    smallest that keeps every body point of every frame inside ``fill`` of the
-    image, so the character stays the same size on screen throughout.
+    looks at the side of the direction of travel (or, for motion in place, of the
+    body's long horizontal axis, its higher end taken as the front), turned 30° toward
+    the front; the distance is the smallest that keeps every body point and geom
+    bounding-box corner of every frame inside ``fill`` of the image, so the character
+    stays the same size on screen throughout.
     """
-    from scipy.ndimage import gaussian_filter1d
-
     q = np.asarray(qpos, dtype=np.float64)
-    com, pts = _kinematic_pass(model, q)
     T = q.shape[0]
-    sigma = smooth_s * fps
-    lookat = gaussian_filter1d(com, sigma, axis=0, mode="nearest") if T > 1 and sigma > 0 else com
+    P = _Points(model)
+    com = np.empty((T, 3))
+    sample = set(np.linspace(0, T - 1, min(T, 200)).round().astype(int).tolist())
+    samples = []
+    for t in range(T):
+        com[t] = P.pose(q[t])
+        if t in sample:
+            samples.append(P.points() - com[t])
+    rel = np.stack(samples)  # (S, P, 3) sampled frames, relative to the CoM
+    lookat = _smooth(com, smooth_s * fps)
+    # Aim at the middle of the body's height, not its CoM (a standing human's CoM is
+    # well below the middle of head-to-toe), so the frame is used evenly.
+    lookat[:, 2] += float(np.median(0.5 * (rel[..., 2].max(axis=1) + rel[..., 2].min(axis=1))))
 
     travel = com[-1, :2] - com[0, :2]
-    rel = pts - com[:, None, :]
-    size = float(np.max(np.ptp(pts[T // 2], axis=0))) or 1.0
+    size = float(np.max(np.ptp(rel[len(rel) // 2], axis=0))) or 1.0
     if np.linalg.norm(travel) > 0.25 * size:
         d = travel / np.linalg.norm(travel)
     else:
-        # Long horizontal axis of the body, averaged over the clip.
+        # Long horizontal axis of the body over the sampled frames.
         xy = rel[..., :2].reshape(-1, 2)
         w, v = np.linalg.eigh(xy.T @ xy)
         d = v[:, int(np.argmax(w))]
+        # Face the front: the higher end of the long axis (a head is carried higher
+        # than a tail tip), a guess that only picks which side is seen first.
+        proj = xy @ d
+        z = rel[..., 2].reshape(-1)
+        hi_end, lo_end = proj > 0.5 * proj.max(), proj < 0.5 * proj.min()
+        if hi_end.any() and lo_end.any() and z[lo_end].mean() > z[hi_end].mean():
+            d = -d
     # Camera forward f with its image-right along d: f = (-d_y, d_x); azimuth is the
     # heading of f. +30° swings the camera toward the front of the motion.
     azimuth = math.degrees(math.atan2(d[0], -d[1])) + 30.0
@@ -407,12 +479,31 @@ def camera_path(
     fovy = math.radians(float(model.vis.global_.fovy))
     tan_v = math.tan(0.5 * fovy) * fill
     tan_h = tan_v * width / height
-    p = pts - lookat[:, None, :]
-    x, y, z = p @ right, p @ up, p @ fwd
-    # Point at depth (distance + z) projects to x / (distance + z) in tangent units.
-    need = np.maximum(np.abs(x) / tan_h, np.abs(y) / tan_v) - z
-    distance = max(float(need.max()), 1e-3)
+    basis = np.stack((right, up, fwd), axis=1)
+    distance = 1e-3
+    for t in range(T):
+        P.pose(q[t])
+        x, y, z = ((P.points() - lookat[t]) @ basis).T
+        # A point at depth (distance + z) projects to x / (distance + z) in tangent units.
+        need = np.maximum(np.abs(x) / tan_h, np.abs(y) / tan_v) - z
+        distance = max(distance, float(need.max()))
     return CameraPath(lookat, distance, azimuth, elevation, _nice(size / 2.0))
+
+
+def _aim_lights(model: mujoco.MjModel, data: mujoco.MjData, centre: NDArray[np.float64]) -> None:
+    """Point directional lights straight down from above ``centre``.
+
+    A vertical sun puts each body's shadow right under it, which is the cue for
+    whether a foot touches the floor; oblique directional lights also leave shadow-map
+    speckles on the floor in MuJoCo's renderer. Moving the light with the character
+    keeps its shadow inside the light's shadow frustum when it travels far.
+    """
+    for i in range(model.nlight):
+        if int(model.light_type[i]) != int(mujoco.mjtLightType.mjLIGHT_DIRECTIONAL):
+            continue
+        height = max(float(data.light_xpos[i, 2] - centre[2]), float(model.stat.extent))
+        data.light_xpos[i] = (centre[0], centre[1], centre[2] + height)
+        data.light_xdir[i] = (0.0, 0.0, -1.0)
 
 
 def _add_grid(
@@ -544,6 +635,7 @@ def render_frames(
             mujoco.mj_kinematics(m, data)
             mujoco.mj_comPos(m, data)
             mujoco.mj_camlight(m, data)
+            _aim_lights(m, data, path.lookat[t])
             cam = path.camera(t) if cam_id < 0 else fixed
             mujoco.mjv_updateScene(m, data, opt, pert, cam, mujoco.mjtCatBit.mjCAT_ALL, r.scene)
             if grid:

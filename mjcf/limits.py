@@ -685,9 +685,10 @@ def resolve_limits(
     """The limits a builder should apply for a ``--limits`` value.
 
     ``"none"``/``None`` → ``None`` (all joints free); ``"auto"`` → inferred from
-    ``motions`` (``None`` when there are none); a ``.toml`` path → that file's overrides merged onto inferred limits
-    (inferred with the file's ``margin_deg``/``min_range_deg``; with ``auto = false``
-    or no motions, only the listed joints are limited); a :class:`JointLimits` is
+    ``motions`` (``None`` when there are none); a ``.toml`` path → that file's
+    overrides merged onto inferred limits (inferred with the file's
+    ``margin_deg``/``min_range_deg``; with ``auto = false`` or no motions, only the
+    listed joints are limited); a :class:`JointLimits` is
     returned after checking its joint names against ``skeleton``.
     """
     if spec is None or (isinstance(spec, str) and spec.lower() == "none"):

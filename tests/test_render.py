@@ -52,6 +52,14 @@ def _model(floor: bool = True) -> mujoco.MjModel:
             type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[0, 0, 0, 0, 0, -0.42], size=[0.04, 0, 0]
         )
         leg.add_site(name=f"contact:{name}", pos=[0, 0, -0.45])
+    # A tail whose tip body carries only a 5 mm sphere (like a spider's leg tip).
+    tail = torso.add_body(name="tail", pos=[-0.3, 0, 0])
+    tail.add_joint(type=mujoco.mjtJoint.mjJNT_BALL, name="tail")
+    tail.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[0, 0, 0, -0.3, 0, 0.2], size=[0.03, 0, 0]
+    )
+    tip = tail.add_body(name="tail_tip", pos=[-0.3, 0, 0.2])
+    tip.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.005, 0, 0])
     return spec.compile()
 
 
@@ -61,6 +69,7 @@ def _qpos(model: mujoco.MjModel, T: int = 30, fps: float = 30.0, speed: float = 
     q[:, 0] = speed * t
     q[:, 2] = 0.5
     q[:, 3] = 1.0
+    q[:, 23] = 1.0  # tail ball joint at rest
     for k, ph in enumerate((0, np.pi, np.pi, 0)):
         a = 0.6 * np.sin(2 * np.pi * 1.5 * t + ph)
         q[:, 7 + 4 * k : 11 + 4 * k] = axis_angle_to_quat(np.stack([0 * a, a, 0 * a], -1))
@@ -105,6 +114,13 @@ def test_contact_bodies_are_coloured(walk):
     assert np.array_equal(model.geom_rgba, before)
 
 
+def test_tiny_contact_body_colours_its_bone(walk):
+    model, q, _ = walk
+    img = render_frames(model, q, width=W, height=H, frames=[0], highlight_bodies=["tail_tip"])
+    # The 5 mm sphere alone would be a pixel or two; the bone leading to it is coloured.
+    assert np.count_nonzero(_orange(img[0])) > 0.003 * W * H
+
+
 def test_floor_is_visible(walk):
     _, q, frames = walk
     bare = _model(floor=False)
@@ -145,7 +161,7 @@ def test_render_rejects_bad_input():
     with pytest.raises(InputError, match="camera"):
         render_frames(model, q, width=W, height=H, camera="nope")
     with pytest.raises(InputError, match="torso"):
-        render_frames(model, q, width=W, height=H, highlight_bodies=["tail"])
+        render_frames(model, q, width=W, height=H, highlight_bodies=["wing"])
     with pytest.raises(InputError, match="out of range"):
         render_frames(model, q, width=W, height=H, frames=[7])
     bad = q.copy()
@@ -226,3 +242,61 @@ def test_nothing_written_on_error(tmp_path):
         write_png(frames, tmp_path / "out.png")
     assert list(tmp_path.iterdir()) == []
     assert check_output_path(tmp_path / "a.MP4") == "mp4"
+
+
+# ---------------------------------------------------------------------- CLI
+
+
+@pytest.fixture(scope="module")
+def short_clip(tmp_path_factory):
+    """40 frames of the CMU walk as an NPZ (quick to load), and a model folder."""
+    import mjcf
+    from act_phys.io import load, save
+
+    d = tmp_path_factory.mktemp("cli")
+    motion = load("examples/data/cmu_01_01.bvh").slice(0, 40)
+    clip = save(motion, d / "walk.npz")
+    folder = mjcf.build(motion.skeleton, motions=[motion]).save(d / "model")
+    return clip, folder
+
+
+def _cli(*argv: str) -> int:
+    from act_phys.cli import main
+
+    return main(["render", *map(str, argv)])
+
+
+def test_cli_png_sheet_and_gif(tmp_path, short_clip, capsys):
+    clip, _ = short_clip
+    size = ("--width", "64", "--height", "48")
+    assert _cli(clip, "-o", tmp_path / "one.png", *size) == 0
+    assert iio.imread(tmp_path / "one.png").shape == (48, 64, 3)
+    out = capsys.readouterr().out
+    assert "frame 20" in out and "contact bodies" in out
+    assert _cli(clip, "-o", tmp_path / "sheet.png", "--sheet", "4", *size) == 0
+    assert iio.imread(tmp_path / "sheet.png").shape == (2 * 48 + 3 * 4, 2 * 64 + 3 * 4, 3)
+    assert _cli(clip, "-o", tmp_path / "v.gif", "--stride", "10", *size) == 0
+    assert iio.imread(tmp_path / "v.gif", index=None).shape[:3] == (4, 48, 64)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["one.png", "sheet.png", "v.gif"]
+
+
+def test_cli_model_folder_matches_built_model(tmp_path, short_clip):
+    clip, folder = short_clip
+    size = ("--width", "64", "--height", "48", "--frame", "5")
+    assert _cli(clip, "-o", tmp_path / "built.png", *size) == 0
+    assert _cli(clip, "--model", folder, "-o", tmp_path / "loaded.png", *size) == 0
+    a = iio.imread(tmp_path / "built.png").astype(int)
+    b = iio.imread(tmp_path / "loaded.png").astype(int)
+    assert np.mean(np.abs(a - b)) < 1.0
+
+
+def test_cli_errors_write_nothing(tmp_path, short_clip, capsys):
+    clip, _ = short_clip
+    assert _cli(clip, "-o", tmp_path / "out.avi") == 2
+    assert ".mp4" in capsys.readouterr().err
+    assert _cli(clip, "-o", tmp_path / "out.gif", "--sheet", "4") == 2
+    assert _cli(clip, "-o", tmp_path / "out.png", "--frame", "400", "--width", "32") == 2
+    assert "out of range" in capsys.readouterr().err
+    assert _cli(clip, "--clip", "Walk", "-o", tmp_path / "out.png") == 2
+    assert _cli(clip, "--model", tmp_path / "nowhere", "-o", tmp_path / "out.png") == 2
+    assert list(tmp_path.iterdir()) == []
