@@ -4,9 +4,11 @@ The tangent-space convention every piece shares is documented in
 :mod:`retarget.kinematics`.
 """
 
+from retarget.casadi_kinematics import CasadiKinematics
 from retarget.kinematics import JointLayout, Kinematics, MujocoKinematics, PointSet
 
 __all__ = [
+    "CasadiKinematics",
     "JointLayout",
     "Kinematics",
     "MujocoKinematics",

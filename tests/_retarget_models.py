@@ -26,10 +26,12 @@ def hand_built() -> mujoco.MjModel:
     a body with hinge + hinge + slide (each with its own ``pos`` and axis) → a welded
     body (no joint) with a site → a body with hinge + ball + slide (MuJoCo forbids a
     rotation after a ball). Tree 2 hangs from the world by a slide + hinge, so it has
-    its own root and CoM. Limited joints carry ranges.
+    its own root and CoM. Limited joints carry ranges; two joints have a nonzero
+    ``ref`` (so ``qpos0`` is not zero).
     """
     spec = mujoco.MjSpec()
     spec.modelname = "hand_built"
+    spec.compiler.degree = False  # ranges and refs below are in rad
     wb = spec.worldbody
 
     root = wb.add_body(name="root", pos=[0.1, -0.2, 0.9], quat=_quat([0.3, -0.2, 0.5]))
@@ -54,7 +56,7 @@ def hand_built() -> mujoco.MjModel:
     b.add_joint(
         name="b_h1", type=_J.mjJNT_HINGE, axis=[1, 0, 0], pos=[0.0, 0.01, 0.02], range=[-1.0, 1.2]
     )
-    b.add_joint(name="b_h2", type=_J.mjJNT_HINGE, axis=[0.3, 1.0, -0.2], pos=[0.03, 0, 0])
+    b.add_joint(name="b_h2", type=_J.mjJNT_HINGE, axis=[0.3, 1.0, -0.2], pos=[0.03, 0, 0], ref=0.4)
     b.add_joint(
         name="b_sl",
         type=_J.mjJNT_SLIDE,
@@ -81,7 +83,7 @@ def hand_built() -> mujoco.MjModel:
     d.add_site(name="d_s", pos=[0.12, 0.01, -0.02])
 
     e = wb.add_body(name="e", pos=[1.0, 0.5, 0.3], quat=_quat([0.1, 0.2, 0.3]))
-    e.add_joint(name="e_sl", type=_J.mjJNT_SLIDE, axis=[0, 0, 1])
+    e.add_joint(name="e_sl", type=_J.mjJNT_SLIDE, axis=[0, 0, 1], ref=0.05)
     e.add_joint(name="e_h", type=_J.mjJNT_HINGE, axis=[0, 1, 0], pos=[0.0, 0.0, 0.1])
     e.add_geom(name="e_g", type=_G.mjGEOM_CAPSULE, size=[0.03, 0.1, 0])
     f = e.add_body(name="f", pos=[0.0, 0.2, 0.0])
