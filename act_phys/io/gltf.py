@@ -89,7 +89,7 @@ from pathlib import Path
 import numpy as np
 import pygltflib
 import trimesh
-from numpy.typing import NDArray
+from numpy.typing import DTypeLike, NDArray
 
 from act_phys.asset import SkinnedAsset
 from act_phys.errors import FormatError, InputError, MotionError, SkeletonError
@@ -119,7 +119,7 @@ SCALE_TOL = 1e-3
 #: the skeleton's scale, above which a clip carries per-frame ``translations``.
 TRANSLATION_TOL = 1e-9
 
-_COMPONENT = {
+_COMPONENT: dict[int, type[np.generic]] = {
     5120: np.int8,
     5121: np.uint8,
     5122: np.int16,
@@ -180,7 +180,7 @@ def _build(cls: type, obj: object, where: str) -> object:
             if not isinstance(val, list):
                 raise ValueError(f"{where}.{key} must be a JSON array")
             val = [_build(sub[0], v, f"{where}.{key}[{i}]") for i, v in enumerate(val)]
-        elif sub is not None:
+        elif isinstance(sub, type):
             val = _build(sub, val, f"{where}.{key}")
         elif key in _FIELD_KINDS and not _FIELD_KINDS[key](val):
             raise ValueError(f"{where}.{key} has the wrong type: {val!r}")
@@ -245,7 +245,7 @@ _FIELD_KINDS = {
 
 
 _FIELDS: dict[type, set[str]] = {}
-_NESTED: dict[type, dict[str, object]] = {
+_NESTED: dict[type, dict[str, type | list[type]]] = {
     pygltflib.GLTF2: {
         "asset": pygltflib.Asset,
         "accessors": [pygltflib.Accessor],
@@ -429,7 +429,7 @@ class _Reader:
         return data, start, bv.byteLength, bv.byteStride
 
     def _read_dense(
-        self, view: int, offset: int, count: int, dtype: np.dtype, n: int, what: str
+        self, view: int, offset: int, count: int, dtype: DTypeLike, n: int, what: str
     ) -> NDArray:
         data, start, length, stride = self._view_bytes(view, what)
         item = np.dtype(dtype).itemsize * n
@@ -910,7 +910,7 @@ def _local_from_world(
     return Rl, tl
 
 
-def node_rest_vs_bind(path: str | os.PathLike[str]) -> dict[str, float]:
+def node_rest_vs_bind(path: str | os.PathLike[str]) -> dict[str, float | str]:
     """How far the nodes' rest TRS lies from the skin's bind pose (its IBMs).
 
     Returns a dict with ``position_m`` (largest joint-origin distance, glTF metres),
@@ -923,7 +923,7 @@ def node_rest_vs_bind(path: str | os.PathLike[str]) -> dict[str, float]:
         return _node_rest_vs_bind(p)
 
 
-def _node_rest_vs_bind(p: Path) -> dict[str, float]:
+def _node_rest_vs_bind(p: Path) -> dict[str, float | str]:
     doc = _load_document(p)
     reader = _Reader(doc, p)
     _, skin_index = _pick_mesh_nodes(doc, p)
@@ -933,7 +933,7 @@ def _node_rest_vs_bind(p: Path) -> dict[str, float]:
     rest = {n: _node_rest(doc, n, p) for n in rig.order}
     G = _joint_world(rig, _world_matrices(rig, rest, 1, {}), 1)[0][: len(skin.joints)]
     ibm = _read_ibms(reader, skin, len(skin.joints))
-    B = np.linalg.inv(ibm)
+    B = np.asarray(np.linalg.inv(ibm), dtype=np.float64)
     Rg, pg = _rigid(G)
     Rb, pb = _rigid(B)
     dpos = np.linalg.norm(pg - pb, axis=1)
@@ -1285,7 +1285,7 @@ def _read(p: Path, s: float, fps: float, clips: list[str] | None, up_axis: str) 
 def _topological(parents: list[int]) -> list[int]:
     """Root-first depth-first order (input order among siblings) of a one-root tree."""
     children: list[list[int]] = [[] for _ in parents]
-    roots = []
+    roots: list[int] = []
     for j, q in enumerate(parents):
         (roots if q == -1 else children[q]).append(j)
     order: list[int] = []
