@@ -302,3 +302,45 @@ def test_limits_for_model_reads_ball_and_hinge_ranges():
     assert dict(lim.ball) == {"B": pytest.approx(1.25)}
     assert lim.orders["C"] == "ZXY"
     np.testing.assert_allclose(lim.hinge["C"], [[-0.5, 0.25], [-np.inf, np.inf], [-1.0, 2.0]])
+
+
+# ---------------------------------------------------------------------- built model
+
+
+@pytest.mark.parametrize("joint_type", ["ball", "hinge3"])
+def test_built_model_contains_every_clip_frame(bird, joint_type):
+    """mjcf.build writes the inferred ranges; MuJoCo's own joint coordinates of every
+    frame of every clip (JointMap.to_qpos) lie inside them, and they read back."""
+    import mjcf
+
+    clips = list(bird.clips.values())
+    built = mjcf.build(
+        bird.skeleton, asset=bird, motions=clips, options=mjcf.BuildOptions(joint_type=joint_type)
+    )
+    m = built.model
+    limited = np.flatnonzero(m.jnt_limited)
+    assert limited.size >= bird.skeleton.num_joints - 1
+    for clip in clips:
+        q = built.joint_map.to_qpos(clip)
+        for j in limited:
+            a = m.jnt_qposadr[j]
+            lo, hi = m.jnt_range[j]
+            if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_BALL:
+                angle = 2 * np.arctan2(np.linalg.norm(q[:, a + 1 : a + 4], axis=1), np.abs(q[:, a]))
+                assert lo == 0 and np.all(angle <= hi + 1e-12)
+            else:
+                assert np.all((q[:, a] >= lo - 1e-12) & (q[:, a] <= hi + 1e-12))
+    inferred = infer_limits(bird.skeleton, clips, joint_type=joint_type)
+    back = limits_for_model(m)
+    for name, angle in inferred.ball.items():
+        assert back.ball[name] == pytest.approx(angle, abs=1e-12)
+    for name, rows in inferred.hinge.items():
+        got = back.hinge.get(name, np.full((3, 2), np.inf) * [-1, 1])
+        np.testing.assert_allclose(got, rows, atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def bird():
+    from act_phys.io import load_asset
+
+    return load_asset("examples/data/bird-animations.glb")
