@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from act_phys.errors import MotionError
-from act_phys.rotations import quat_slerp
+from act_phys.rotations import quat_slerp, quat_to_matrix
 from act_phys.skeleton import Skeleton
 
 __all__ = ["Motion"]
@@ -288,6 +288,38 @@ class Motion:
             trans,
             first.name,
         )
+
+    def fold_translations(self, tol: float = 0.0) -> Motion:
+        """The same motion with per-frame translations simplified, positions unchanged.
+
+        Two steps: (1) when the root has exactly one child, that child's translation
+        away from its offset is moved into ``root_pos`` — rigs that keep a static
+        ``root`` joint and animate the hips under it (Mesh2Motion, many Blender exports)
+        then move their root like any other clip, which is what a floating base needs;
+        exact, since root and child rotate together. (2) joints whose translation stays
+        within ``tol`` metres of their offset in every frame get the offset; if no
+        joint is left moving, ``translations`` becomes ``None``. With ``tol = 0`` both
+        steps are exact.
+        """
+        if self.translations is None:
+            return self
+        sk = self.skeleton
+        tr = np.array(self.translations)
+        root = np.array(self.root_pos)
+        kids = sk.children[0]
+        if len(kids) == 1:
+            c = kids[0]
+            delta = tr[:, c] - sk.offsets[c]
+            R0 = quat_to_matrix(self.rotations[:, 0])
+            root = root + np.einsum("tab,tb->ta", R0, delta)
+            tr[:, c] = sk.offsets[c]
+        dev = np.abs(tr - sk.offsets[None]).max(axis=(0, 2))
+        dev[0] = 0.0
+        still = dev <= tol
+        tr[:, still] = sk.offsets[still]
+        tr[:, 0] = sk.offsets[0]
+        trans = None if np.all(still) else tr
+        return Motion(sk, self.fps, root, self.rotations, trans, self.name)
 
     def sample(self, times: NDArray[np.float64] | Sequence[float]) -> Motion:
         """The motion at arbitrary times (s, clamped to the clip): linear for positions,

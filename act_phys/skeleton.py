@@ -419,7 +419,8 @@ class Skeleton:
     def legs(self) -> tuple[tuple[int, ...], ...]:
         """Leg chains: paths from a branch joint (or the root) down to a leaf whose
         rest position lies in the lowest 15 % of the rest height, and whose drop along Z
-        is at least a quarter of the rest height. Empty for a snake or a fish."""
+        is at least a quarter of the rest height and 40 % of the chain's bone length;
+        fewer than two such chains count as none. Empty for a snake or a fish."""
         if self.height <= 1e-9:
             return ()
         pts = self.rest_positions
@@ -436,9 +437,14 @@ class Skeleton:
             if j != 0:
                 chain.append(int(self.parents[j]))
             top = chain[-1]
-            if pts[top, 2] - pts[leaf, 2] >= 0.25 * self.height:
+            drop = pts[top, 2] - pts[leaf, 2]
+            length = float(sum(self.bone_lengths[j] for j in chain[:-1]))
+            # A leg hangs down: its drop is a good part of its length. A snake's tail
+            # running from a raised head to the ground is long and flat, not a leg.
+            if drop >= 0.25 * self.height and drop >= 0.4 * length:
                 out.append(tuple(reversed(chain)))
-        return tuple(out)
+        # Legs come in sets: a single hanging chain is a jaw, a tail or a trunk.
+        return tuple(out) if len(out) >= 2 else ()
 
     @cached_property
     def leg_length(self) -> float | None:
