@@ -123,3 +123,33 @@ def test_fk_composes_rotations_like_quaternions():
 
     ref = quat_to_matrix(quat_mul(quat_mul(q[:, 0], q[:, 1]), q[:, 2]))
     np.testing.assert_allclose(R[:, 2], ref, atol=1e-12)
+
+
+def test_fold_translations_moves_static_root_with_its_child():
+    # A static root with one child that translates (the Mesh2Motion layout).
+    sk = Skeleton(
+        ("root", "hips", "leg"),
+        np.array([-1, 0, 1]),
+        np.array([[0, 0, 0], [0, 0, 1.0], [0, 0, -0.5]]),
+    )
+    T = 5
+    rng = np.random.default_rng(3)
+    q = axis_angle_to_quat(rng.normal(size=(T, 3, 3)) * 0.3)
+    q[:, 0] = axis_angle_to_quat([np.pi / 2, 0, 0])  # a rotated root (Y-up fix)
+    tr = np.broadcast_to(sk.offsets, (T, 3, 3)).copy()
+    tr[:, 1] += rng.normal(size=(T, 3)) * 0.1
+    m = Motion(sk, 30, np.zeros((T, 3)), q, translations=tr)
+    f = m.fold_translations()
+    assert f.translations is None
+    np.testing.assert_allclose(f.positions()[:, 1:], m.positions()[:, 1:], atol=1e-12)
+    # The root now moves rigidly with the hips: their distance is the rest offset.
+    d = np.linalg.norm(f.positions()[:, 1] - f.positions()[:, 0], axis=1)
+    np.testing.assert_allclose(d, 1.0, atol=1e-12)
+    # A joint that really translates is kept; noise under tol is snapped.
+    tr2 = tr.copy()
+    tr2[:, 2] += [0, 0, 1e-7]
+    g = Motion(sk, 30, np.zeros((T, 3)), q, translations=tr2).fold_translations(tol=1e-6)
+    assert g.translations is None
+    h = Motion(sk, 30, np.zeros((T, 3)), q, translations=tr2).fold_translations()
+    assert h.translations is not None
+    np.testing.assert_allclose(h.positions()[:, 1:], m.positions()[:, 1:], atol=1e-6)
