@@ -176,11 +176,7 @@ def check(
     if floor_mode == "auto":
         ref = bodies if bodies.size else contact.physical_bodies(model)
         h_c = opt.absolute("contact_height", ctx.scale)
-        f = (
-            ground.estimate_floor(contact.lowest_geometry(ctx, ref).height, h_c)
-            if ref.size
-            else 0.0
-        )
+        f = ground.estimate_floor(contact.lowest_heights(ctx, ref), h_c) if ref.size else 0.0
         ctx = ctx.with_floor(f)
     elif floor_mode == "given":
         ctx = ctx.with_floor(float(floor))  # type: ignore[arg-type]

@@ -156,14 +156,12 @@ class Contacts:
     geom : (N, 2) int, geom ids
     body : (N, 2) int, body ids of those geoms
     dist : (N,) float, signed distance (negative: penetration depth), m
-    pos : (N, 3) float, contact point, world, m
     """
 
     frame: NDArray[np.int64]
     geom: NDArray[np.int64]
     body: NDArray[np.int64]
     dist: NDArray[np.float64]
-    pos: NDArray[np.float64]
 
     def __len__(self) -> int:
         return int(self.frame.shape[0])
@@ -248,6 +246,9 @@ class CheckContext:
         for name in (
             "data",
             "_kinematics",
+            "xipos",
+            "_geom_frames",
+            "site_xpos",
             "_forward_differences",
             "qvel",
             "qacc",
@@ -271,67 +272,86 @@ class CheckContext:
 
     @cached_property
     def _kinematics(self) -> dict[str, Any]:
-        """The one per-frame Python loop: mj_kinematics + mj_collision, copied out."""
+        """The one per-frame Python loop: mj_kinematics + mj_collision.
+
+        Only the body frames (``xpos``, ``xmat``) and the penetrating contacts are copied
+        out per frame; geom, site and inertial frames are rigid offsets of the body
+        frames and are composed afterwards, vectorised (see :meth:`_compose`).
+        """
         m = _collision_model(self.model)
         d = mujoco.MjData(m)
         T = self.num_frames
-        out: dict[str, Any] = {
-            "xpos": np.empty((T, m.nbody, 3)),
-            "xmat": np.empty((T, m.nbody, 9)),
-            "xipos": np.empty((T, m.nbody, 3)),
-            "geom_xpos": np.empty((T, m.ngeom, 3)),
-            "geom_xmat": np.empty((T, m.ngeom, 9)),
-            "site_xpos": np.empty((T, m.nsite, 3)),
-        }
+        xpos = np.empty((T, m.nbody, 3))
+        xmat = np.empty((T, m.nbody, 9))
         # MjData's arrays are views into one buffer: take the views once, so the loop
-        # body is two C calls and a few memcpy's.
-        qpos_v = d.qpos
-        pairs = [
-            (out["xpos"], d.xpos),
-            (out["xmat"], d.xmat),
-            (out["xipos"], d.xipos),
-            (out["geom_xpos"], d.geom_xpos),
-            (out["geom_xmat"], d.geom_xmat),
-            (out["site_xpos"], d.site_xpos),
-        ]
+        # body is two C calls and two memcpy's.
+        qpos_v, xpos_v, xmat_v = d.qpos, d.xpos, d.xmat
+        counts: list[int] = []
         frames: list[int] = []
         geoms: list[NDArray] = []
         dists: list[NDArray] = []
-        poss: list[NDArray] = []
         kin, col = mujoco.mj_kinematics, mujoco.mj_collision
         q = self.qpos
         for t in range(T):
             qpos_v[:] = q[t]
             kin(m, d)
             col(m, d)
-            for dst, src in pairs:
-                dst[t] = src
+            xpos[t] = xpos_v
+            xmat[t] = xmat_v
             n = d.ncon
             if n:
                 c = d.contact
                 frames.append(t)
-                frames.append(n)
+                counts.append(n)
                 geoms.append(c.geom.copy())
                 dists.append(c.dist.copy())
-                poss.append(c.pos.copy())
         if frames:
-            fr = np.repeat(np.asarray(frames[0::2]), np.asarray(frames[1::2]))
+            fr = np.repeat(np.asarray(frames), np.asarray(counts))
             geom = np.concatenate(geoms).astype(np.int64)
             dist = np.concatenate(dists)
-            pos = np.concatenate(poss)
         else:
             fr = np.zeros(0, np.int64)
             geom = np.zeros((0, 2), np.int64)
             dist = np.zeros(0)
-            pos = np.zeros((0, 3))
         body = self.model.geom_bodyid[geom].astype(np.int64).reshape(-1, 2)
         # Explicit <pair>s bypass contype filtering: drop any that touch the world here.
         keep = (dist < 0) & np.all(self.model.body_weldid[body] != 0, axis=1)
-        out["contacts"] = Contacts(fr[keep], geom[keep], body[keep], dist[keep], pos[keep])
-        for v in out.values():
-            if isinstance(v, np.ndarray):
-                v.setflags(write=False)
-        return out
+        xpos.setflags(write=False)
+        xmat.setflags(write=False)
+        return {
+            "xpos": xpos,
+            "xmat": xmat,
+            "contacts": Contacts(fr[keep], geom[keep], body[keep], dist[keep]),
+        }
+
+    def _compose(
+        self, body: NDArray, pos: NDArray, quat: NDArray | None = None
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+        """World frames of objects rigidly attached to bodies: ``x_b + R_b p`` and
+        ``R_b R(q)`` (row-major 9-vectors), as mj_kinematics composes them."""
+        T, n = self.num_frames, len(body)
+        X = self.xmat[:, body].reshape(T, n, 3, 3)
+
+        def apply(v: NDArray) -> NDArray:
+            # X @ v per frame; a contiguous (T, n, 3) operand keeps einsum on its fast
+            # path (a broadcast one is ~10x slower).
+            tiled = np.ascontiguousarray(np.broadcast_to(v, (T, n, 3)))
+            return np.einsum("tnij,tnj->tni", X, tiled)
+
+        p = self.xpos[:, body] + apply(np.asarray(pos, dtype=np.float64))
+        p.setflags(write=False)
+        if quat is None:
+            return p, None
+        L = np.empty((n, 9))
+        for i, qu in enumerate(quat):
+            mujoco.mju_quat2Mat(L[i], qu)
+        L = L.reshape(n, 3, 3)
+        R = np.empty((T, n, 3, 3))
+        for k in range(3):
+            R[..., k] = apply(L[:, :, k])
+        R = R.reshape(T, n, 9)
+        R.setflags(write=False)
+        return p, R
 
     @property
     def xpos(self) -> NDArray[np.float64]:
@@ -343,25 +363,34 @@ class CheckContext:
         """(T, nbody, 9) body frame rotation matrices, row-major."""
         return self._kinematics["xmat"]
 
-    @property
+    @cached_property
     def xipos(self) -> NDArray[np.float64]:
         """(T, nbody, 3) body centres of mass, world, m."""
-        return self._kinematics["xipos"]
+        m = self.model
+        return self._compose(np.arange(m.nbody), m.body_ipos)[0]
+
+    @cached_property
+    def _geom_frames(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        m = self.model
+        p, R = self._compose(np.asarray(m.geom_bodyid), m.geom_pos, m.geom_quat)
+        assert R is not None
+        return p, R
 
     @property
     def geom_xpos(self) -> NDArray[np.float64]:
         """(T, ngeom, 3) geom centres, world, m."""
-        return self._kinematics["geom_xpos"]
+        return self._geom_frames[0]
 
     @property
     def geom_xmat(self) -> NDArray[np.float64]:
         """(T, ngeom, 9) geom rotation matrices, row-major."""
-        return self._kinematics["geom_xmat"]
+        return self._geom_frames[1]
 
-    @property
+    @cached_property
     def site_xpos(self) -> NDArray[np.float64]:
         """(T, nsite, 3) site positions, world, m."""
-        return self._kinematics["site_xpos"]
+        m = self.model
+        return self._compose(np.asarray(m.site_bodyid), m.site_pos)[0]
 
     @property
     def contacts(self) -> Contacts:
@@ -372,12 +401,17 @@ class CheckContext:
     def com(self) -> NDArray[np.float64]:
         """(T, 3) whole-body centre of mass, world, m (mass-weighted ``xipos``; the mean
         body position for a massless model)."""
-        mass = np.asarray(self.model.body_mass, dtype=np.float64).copy()
+        m = self.model
+        mass = np.asarray(m.body_mass, dtype=np.float64).copy()
         mass[0] = 0.0
         total = float(mass.sum())
         if total <= 0:
-            return self.xpos[:, 1:].mean(axis=1) if self.model.nbody > 1 else self.xpos[:, 0]
-        return np.einsum("tbk,b->tk", self.xipos, mass / total)
+            return self.xpos[:, 1:].mean(axis=1) if m.nbody > 1 else self.xpos[:, 0]
+        w = mass / total
+        # sum_b w_b (x_b + R_b ipos_b), as tensor contractions (no per-body frames)
+        X = self.xmat.reshape(self.num_frames, m.nbody, 3, 3)
+        lever = np.tensordot(X, w[:, None] * m.body_ipos, axes=([1, 3], [0, 1]))
+        return np.tensordot(self.xpos, w, axes=([1], [0])) + lever
 
     # ------------------------------------------------------------------ derivatives
 

@@ -68,7 +68,9 @@ __all__ = [
     "body_geoms",
     "difference_step",
     "geom_lowest",
+    "geom_lowest_z",
     "lowest_geometry",
+    "lowest_heights",
     "physical_bodies",
     "resolve_contact_bodies",
     "run",
@@ -83,6 +85,8 @@ _BOX = int(_G.mjGEOM_BOX)
 _ELLIPSOID = int(_G.mjGEOM_ELLIPSOID)
 _MESH = int(_G.mjGEOM_MESH)
 _SUPPORTED = (_SPHERE, _CAPSULE, _CYLINDER, _BOX, _ELLIPSOID, _MESH)
+_SUPPORTED_MASK = np.zeros(64, dtype=bool)
+_SUPPORTED_MASK[list(_SUPPORTED)] = True
 
 
 # ---------------------------------------------------------------------- geometry
@@ -111,6 +115,8 @@ def geom_lowest(
     geom_ids: NDArray[np.int64],
     geom_xpos: NDArray[np.float64],
     geom_xmat: NDArray[np.float64],
+    *,
+    aligned: bool = False,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Lowest point of each geom in each frame.
 
@@ -119,8 +125,9 @@ def geom_lowest(
     model : the model the geoms belong to
     geom_ids : (G,) int, geoms of a supported type (sphere, capsule, cylinder, box,
         ellipsoid, mesh)
-    geom_xpos : (T, ngeom, 3) geom centres, world, m
-    geom_xmat : (T, ngeom, 9) geom rotations, row-major
+    geom_xpos : (T, ngeom, 3) geom centres, world, m (``aligned``: (T, G, 3), one per
+        entry of ``geom_ids``)
+    geom_xmat : (T, ngeom, 9) geom rotations, row-major (``aligned``: (T, G, 9))
 
     Returns
     -------
@@ -139,8 +146,9 @@ def geom_lowest(
     for gtype in (int(x) for x in np.unique(types)):
         sel = np.flatnonzero(types == gtype)
         ids = geom_ids[sel]
-        c = geom_xpos[:, ids]  # (T, n, 3)
-        R = geom_xmat[:, ids].reshape(T, len(ids), 3, 3)  # world <- local
+        cols = sel if aligned else ids
+        c = geom_xpos[:, cols]  # (T, n, 3)
+        R = geom_xmat[:, cols].reshape(T, len(ids), 3, 3)  # world <- local
         s = size[sel]  # (n, 3)
         r2 = R[:, :, 2, :]  # world-z component of each local axis (T, n, 3)
         if gtype == _SPHERE:
@@ -185,6 +193,71 @@ def geom_lowest(
     return z, point
 
 
+def _geom_local_rotations(model: mujoco.MjModel, geom_ids: NDArray[np.int64]) -> NDArray:
+    """(G, 3, 3) rotation of each geom in its body's frame."""
+    L = np.empty((len(geom_ids), 9))
+    for i, g in enumerate(geom_ids):
+        mujoco.mju_quat2Mat(L[i], model.geom_quat[g])
+    return L.reshape(-1, 3, 3)
+
+
+def geom_lowest_z(
+    model: mujoco.MjModel,
+    geom_ids: NDArray[np.int64],
+    xpos: NDArray[np.float64],
+    xmat: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """(T, G) world z of each geom's lowest point, from the *body* frames.
+
+    The same closed forms as :func:`geom_lowest`, but only the height: it needs just the
+    world-z row of each geom's rotation, ``e_z^T R_body R_geom``, a few dot products per
+    geom and frame, so every body of a model is scored without composing geom frames.
+
+    Parameters
+    ----------
+    xpos : (T, nbody, 3) body positions, world, m
+    xmat : (T, nbody, 9) body rotations, row-major
+    """
+    geom_ids = np.asarray(geom_ids, dtype=np.int64)
+    T, G = xpos.shape[0], len(geom_ids)
+    out = np.empty((T, G))
+    if G == 0:
+        return out
+    body = model.geom_bodyid[geom_ids]
+    zrow = xmat[:, body, 6:9]  # world-z row of the body rotation (T, G, 3)
+    p = model.geom_pos[geom_ids]
+    L = _geom_local_rotations(model, geom_ids)
+
+    def dot(v: NDArray) -> NDArray:  # zrow . v for v (G, 3)
+        return zrow[..., 0] * v[:, 0] + zrow[..., 1] * v[:, 1] + zrow[..., 2] * v[:, 2]
+
+    cz = xpos[:, body, 2] + dot(p)
+    r2 = np.stack([dot(L[:, :, k]) for k in range(3)], axis=-1)  # (T, G, 3)
+    types = model.geom_type[geom_ids]
+    size = model.geom_size[geom_ids]
+    for gtype in (int(x) for x in np.unique(types)):
+        sel = np.flatnonzero(types == gtype)
+        s, c, r = size[sel], cz[:, sel], r2[:, sel]
+        if gtype == _SPHERE:
+            out[:, sel] = c - s[:, 0]
+        elif gtype == _CAPSULE:
+            out[:, sel] = c - s[:, 1] * np.abs(r[..., 2]) - s[:, 0]
+        elif gtype == _CYLINDER:
+            n = np.sqrt(np.maximum(1.0 - r[..., 2] ** 2, 0.0))
+            out[:, sel] = c - s[:, 1] * np.abs(r[..., 2]) - s[:, 0] * n
+        elif gtype == _BOX:
+            out[:, sel] = c - (np.abs(r) * s).sum(axis=-1)
+        elif gtype == _ELLIPSOID:
+            out[:, sel] = c - np.sqrt(((r * s) ** 2).sum(axis=-1))
+        elif gtype == _MESH:
+            for k, i in enumerate(sel):
+                v = _hull_vertices(model, int(model.geom_dataid[geom_ids[i]]))
+                out[:, i] = c[:, k] + (r[:, k] @ v.T).min(axis=1)
+        else:  # pragma: no cover - filtered by body_geoms
+            raise InputError(f"geom type {gtype} has no lowest point")
+    return out
+
+
 def body_geoms(model: mujoco.MjModel, body: int) -> NDArray[np.int64]:
     """The geoms that stand for ``body``'s physical extent: its collision geoms of a
     supported type, or all its supported geoms when none collide."""
@@ -192,7 +265,7 @@ def body_geoms(model: mujoco.MjModel, body: int) -> NDArray[np.int64]:
     if num <= 0 or adr < 0:
         return np.zeros(0, np.int64)
     ids = np.arange(adr, adr + num)
-    ids = ids[np.isin(model.geom_type[ids], _SUPPORTED)]
+    ids = ids[_SUPPORTED_MASK[model.geom_type[ids]]]
     colliding = ids[(model.geom_contype[ids] != 0) | (model.geom_conaffinity[ids] != 0)]
     return colliding if colliding.size else ids
 
@@ -231,46 +304,93 @@ def _fallback_site(model: mujoco.MjModel, body: int) -> int:
     return sites[0] if sites else -1
 
 
-def _lowest_geometry(ctx: CheckContext, bodies: NDArray[np.int64]) -> LowestGeometry:
+def _all_heights(ctx: CheckContext) -> tuple[NDArray, NDArray, NDArray]:
+    """Every moving body with geometry: (bodies (B,), height (T, B), geom (T, B))."""
     m = ctx.model
+    bodies = physical_bodies(m)
     T, B = ctx.num_frames, len(bodies)
     per_body = [body_geoms(m, int(b)) for b in bodies]
-    all_geoms = np.unique(np.concatenate([g for g in per_body] + [np.zeros(0, np.int64)]))
-    height = np.full((T, B), np.inf)
-    point = np.zeros((T, B, 3))
-    geom = np.full((T, B), -1, dtype=np.int64)
-    if all_geoms.size:
-        gz, gp = geom_lowest(m, all_geoms, ctx.geom_xpos, ctx.geom_xmat)
-        col = {int(g): i for i, g in enumerate(all_geoms)}
-        maxg = max(len(g) for g in per_body)
-        # (B, maxg) columns into gz, padded with an extra +inf column.
-        idx = np.full((B, max(maxg, 1)), all_geoms.size, dtype=np.int64)
-        for i, g in enumerate(per_body):
-            idx[i, : len(g)] = [col[int(x)] for x in g]
+    all_geoms = np.unique(np.concatenate([*per_body, np.zeros(0, np.int64)]))
+    gz = geom_lowest_z(m, all_geoms, ctx.xpos, ctx.xmat)
+    col = {int(g): i for i, g in enumerate(all_geoms)}
+    maxg = max([len(g) for g in per_body] + [1])
+    # (B, maxg) columns into gz, padded with an extra +inf column.
+    idx = np.full((B, maxg), all_geoms.size, dtype=np.int64)
+    for i, g in enumerate(per_body):
+        idx[i, : len(g)] = [col[int(x)] for x in g]
+    if maxg == 1:
+        height = gz[:, idx[:, 0]]
+        flat = np.broadcast_to(idx[:, 0], (T, B))
+    else:
         gz_pad = np.concatenate((gz, np.full((T, 1), np.inf)), axis=1)
-        gp_pad = np.concatenate((gp, np.zeros((T, 1, 3))), axis=1)
         zb = gz_pad[:, idx]  # (T, B, maxg)
         arg = np.argmin(zb, axis=2)
         height = np.take_along_axis(zb, arg[..., None], axis=2)[..., 0]
-        flat = np.take_along_axis(idx[None].repeat(T, 0), arg[..., None], axis=2)[..., 0]
-        point = gp_pad[np.arange(T)[:, None], flat]
-        ids_pad = np.concatenate((all_geoms, [-1]))
-        geom = ids_pad[flat]
-    for i, g in enumerate(per_body):
-        if g.size:
-            continue
-        b = int(bodies[i])
-        s = _fallback_site(m, b)
-        point[:, i] = ctx.site_xpos[:, s] if s >= 0 else ctx.xpos[:, b]
+        flat = idx[np.arange(B)[None, :], arg]
+    geom = all_geoms[flat]
+    for a in (height, geom):
+        a.setflags(write=False)
+    return bodies, height, geom
+
+
+def _columns(ctx: CheckContext, bodies: NDArray[np.int64]) -> tuple[NDArray, NDArray, NDArray]:
+    allb, height, geom = ctx.memo("lowest_z:all", lambda: _all_heights(ctx))
+    column = {int(b): i for i, b in enumerate(allb)}
+    cols = np.asarray([column.get(int(b), -1) for b in bodies], dtype=np.int64)
+    return cols, height, geom
+
+
+def _fallback_points(ctx: CheckContext, body: int) -> NDArray[np.float64]:
+    s = _fallback_site(ctx.model, body)
+    return ctx.site_xpos[:, s] if s >= 0 else ctx.xpos[:, body]
+
+
+def lowest_heights(
+    ctx: CheckContext, bodies: Sequence[int] | NDArray[np.int64]
+) -> NDArray[np.float64]:
+    """(T, B) world z of each body's lowest geometry (no points: cheaper than
+    :func:`lowest_geometry`); a body without geometry by its site or origin."""
+    b = np.asarray(bodies, dtype=np.int64).reshape(-1)
+    cols, height, _ = _columns(ctx, b)
+    out = np.empty((ctx.num_frames, len(b)))
+    have = cols >= 0
+    out[:, have] = height[:, cols[have]]
+    for i in np.flatnonzero(~have):
+        out[:, i] = _fallback_points(ctx, int(b[i]))[:, 2]
+    return out
+
+
+def _lowest_geometry(ctx: CheckContext, bodies: NDArray[np.int64]) -> LowestGeometry:
+    m = ctx.model
+    T, B = ctx.num_frames, len(bodies)
+    # Heights of every moving body are computed once per context (shared with the
+    # ground and preset checks); the points only for the bodies asked for.
+    cols, all_h, all_g = _columns(ctx, bodies)
+    have = cols >= 0
+    height = np.empty((T, B))
+    point = np.empty((T, B, 3))
+    geom = np.full((T, B), -1, dtype=np.int64)
+    height[:, have] = all_h[:, cols[have]]
+    geom[:, have] = all_g[:, cols[have]]
+    if have.any():
+        used = np.unique(np.concatenate([body_geoms(m, int(b)) for b in bodies[have]]))
+        gx, gm = ctx._compose(m.geom_bodyid[used], m.geom_pos[used], m.geom_quat[used])
+        _, gp = geom_lowest(m, used, gx, gm, aligned=True)
+        where = np.searchsorted(used, geom[:, have])
+        point[:, have] = gp[np.arange(T)[:, None], where]
+    for i in np.flatnonzero(~have):
+        point[:, i] = _fallback_points(ctx, int(bodies[i]))
         height[:, i] = point[:, i, 2]
-        geom[:, i] = -1
     for a in (height, point, geom):
         a.setflags(write=False)
     return LowestGeometry(np.asarray(bodies, dtype=np.int64), height, point, geom)
 
 
 def lowest_geometry(ctx: CheckContext, bodies: Sequence[int] | NDArray[np.int64]) -> LowestGeometry:
-    """Lowest point of each body in ``bodies`` per frame (memoised on ``ctx``)."""
+    """Lowest point of each body in ``bodies`` per frame (memoised on ``ctx``).
+
+    A body without supported geometry stands in by its ``contact:`` site, any site, or
+    its origin (``geom`` is -1 there)."""
     b = tuple(int(x) for x in bodies)
     return ctx.memo(f"lowest_geometry:{b}", lambda: _lowest_geometry(ctx, np.asarray(b, np.int64)))
 

@@ -2,7 +2,7 @@
 
 Every moving body with geometry takes part (a hand through the floor is penetration as
 much as a foot is), using the same analytic lowest geometry as the contact family
-(:func:`act_phys.checks.contact.lowest_geometry`).
+(:func:`act_phys.checks.contact.lowest_heights`).
 
 Penetration
     Per frame the depth of the lowest geometry below the floor,
@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from act_phys.checks.base import CheckContext, CheckOptions, FamilyResult
-from act_phys.checks.contact import difference_step, lowest_geometry, physical_bodies
+from act_phys.checks.contact import difference_step, lowest_heights, physical_bodies
 
 __all__ = ["ballistic_frames", "estimate_floor", "run"]
 
@@ -115,7 +115,7 @@ def run(
     h_contact = opt.absolute("contact_height", ctx.scale)
     tol_pen = opt.absolute("penetration_tolerance", ctx.scale)
     if b.size:
-        h = lowest_geometry(ctx, b).height - ctx.floor_height  # (T, B)
+        h = lowest_heights(ctx, b) - ctx.floor_height  # (T, B)
         lowest = h.min(axis=1)
     else:
         h = np.zeros((T, 0))

@@ -44,31 +44,34 @@ def run(ctx: CheckContext, *, options: CheckOptions | None = None) -> FamilyResu
     limited = np.flatnonzero(np.asarray(m.jnt_limited, dtype=bool))
     ang_ids = [j for j in limited if int(m.jnt_type[j]) in (_HINGE, _BALL)]
     lin_ids = [j for j in limited if int(m.jnt_type[j]) == _SLIDE]
+    ang_ids = np.asarray(ang_ids, dtype=np.int64)
+    lin_ids = np.asarray(lin_ids, dtype=np.int64)
     ex_ang = np.zeros((T, len(ang_ids)))
-    for k, j in enumerate(ang_ids):
-        adr = int(m.jnt_qposadr[j])
-        lo, hi = (float(x) for x in m.jnt_range[j])
-        if int(m.jnt_type[j]) == _HINGE:
-            x = q[:, adr]
-            ex_ang[:, k] = np.maximum(np.maximum(lo - x, x - hi), 0.0)
-        else:
-            quat = q[:, adr : adr + 4]
-            angle = 2.0 * np.arctan2(np.linalg.norm(quat[:, 1:], axis=1), np.abs(quat[:, 0]))
-            ex_ang[:, k] = np.maximum(angle - hi, 0.0)
+    is_hinge = np.asarray([int(m.jnt_type[j]) == _HINGE for j in ang_ids], dtype=bool)
+    if is_hinge.any():
+        ids = ang_ids[is_hinge]
+        x = q[:, m.jnt_qposadr[ids]]
+        lo, hi = m.jnt_range[ids, 0], m.jnt_range[ids, 1]
+        ex_ang[:, is_hinge] = np.maximum(np.maximum(lo - x, x - hi), 0.0)
+    if (~is_hinge).any():
+        ids = ang_ids[~is_hinge]
+        quat = q[:, m.jnt_qposadr[ids][:, None] + np.arange(4)]  # (T, N, 4)
+        angle = 2.0 * np.arctan2(np.linalg.norm(quat[..., 1:], axis=-1), np.abs(quat[..., 0]))
+        ex_ang[:, ~is_hinge] = np.maximum(angle - m.jnt_range[ids, 1], 0.0)
     ex_ang = np.degrees(ex_ang)
     ex_lin = np.zeros((T, len(lin_ids)))
-    for k, j in enumerate(lin_ids):
-        x = q[:, int(m.jnt_qposadr[j])]
-        lo, hi = (float(v) for v in m.jnt_range[j])
-        ex_lin[:, k] = np.maximum(np.maximum(lo - x, x - hi), 0.0)
+    if lin_ids.size:
+        x = q[:, m.jnt_qposadr[lin_ids]]
+        lo, hi = m.jnt_range[lin_ids, 0], m.jnt_range[lin_ids, 1]
+        ex_lin = np.maximum(np.maximum(lo - x, x - hi), 0.0)
     tol_deg = float(opt.joint_limit_tolerance_deg)
     tol_m = float(opt.joint_limit_tolerance_m)
     names_ang = [m.joint(int(j)).name or f"joint{j}" for j in ang_ids]
     names_lin = [m.joint(int(j)).name or f"joint{j}" for j in lin_ids]
-    max_ang = ex_ang.max(axis=1) if ang_ids else np.zeros(T)
-    over = (max_ang > tol_deg) | ((ex_lin > tol_m).any(axis=1) if lin_ids else False)
+    max_ang = ex_ang.max(axis=1) if ang_ids.size else np.zeros(T)
+    over = (max_ang > tol_deg) | (ex_lin > tol_m).any(axis=1)
     worst = []
-    if ang_ids:
+    if ang_ids.size:
         jm = ex_ang.max(axis=0)
         for k in np.argsort(-jm)[: opt.worst]:
             if jm[k] <= 0:
@@ -81,10 +84,10 @@ def run(ctx: CheckContext, *, options: CheckOptions | None = None) -> FamilyResu
                 }
             )
     summary = {
-        "joint_limit_max_deg": float(max_ang.max()) if ang_ids else 0.0,
-        "joint_limit_mean_deg": float(max_ang.mean()) if ang_ids else 0.0,
+        "joint_limit_max_deg": float(max_ang.max()) if ang_ids.size else 0.0,
+        "joint_limit_mean_deg": float(max_ang.mean()) if ang_ids.size else 0.0,
         "joint_limit_frames_pct": float(100.0 * np.mean(over)),
-        "joint_limit_slide_max_mm": float(ex_lin.max() * 1000.0) if lin_ids else 0.0,
+        "joint_limit_slide_max_mm": float(ex_lin.max() * 1000.0) if lin_ids.size else 0.0,
         "limited_joints": len(ang_ids) + len(lin_ids),
     }
     return FamilyResult(

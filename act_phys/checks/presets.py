@@ -50,7 +50,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from act_phys.checks.base import CheckContext, FamilyResult
-from act_phys.checks.contact import lowest_geometry, physical_bodies
+from act_phys.checks.contact import lowest_geometry, lowest_heights, physical_bodies
 from act_phys.errors import InputError
 
 __all__ = [
@@ -213,7 +213,7 @@ def physdiff(
     m = ctx20.model
     T = ctx20.num_frames
     allb = physical_bodies(m)
-    h_all = lowest_geometry(ctx20, allb).height - ctx20.floor_height if allb.size else None
+    h_all = lowest_heights(ctx20, allb) - ctx20.floor_height if allb.size else None
     low = h_all.min(axis=1) if h_all is not None else np.full(T, np.inf)
     pen = np.maximum(-(low + tolerance), 0.0) * 1000.0
     flo = np.where(np.isfinite(low), np.maximum(low - tolerance, 0.0), 0.0) * 1000.0

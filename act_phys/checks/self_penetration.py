@@ -43,29 +43,26 @@ def run(ctx: CheckContext, *, options: CheckOptions | None = None) -> FamilyResu
     pair_names: list[list[str]] = []
     worst: list[dict[str, object]] = []
     if len(c):
-        bodies = np.sort(c.body, axis=1)
-        keys, inv = np.unique(bodies, axis=0, return_inverse=True)
-        inv = inv.reshape(-1)
+        nb = m.nbody
+        lo_b = np.minimum(c.body[:, 0], c.body[:, 1])
+        hi_b = np.maximum(c.body[:, 0], c.body[:, 1])
+        keys, pr = np.unique(lo_b * nb + hi_b, return_inverse=True)  # body pairs
+        pr = pr.reshape(-1)
+        P = len(keys)
         d = -c.dist
-        # Deepest per (frame, pair), then per frame.
-        fp = c.frame * len(keys) + inv
-        ufp, fp_inv = np.unique(fp, return_inverse=True)
-        fp_depth = np.zeros(len(ufp))
-        np.maximum.at(fp_depth, fp_inv.reshape(-1), d)
-        fr = ufp // len(keys)
-        pr = ufp % len(keys)
-        np.add.at(n_over, fr[fp_depth > tol], 1)
-        order = np.lexsort((-fp_depth, fr))  # by frame, deepest first
-        first = np.ones(len(order), bool)
-        first[1:] = fr[order][1:] != fr[order][:-1]
-        sel = order[first]
-        depth[fr[sel]] = fp_depth[sel]
-        pair_idx[fr[sel]] = pr[sel]
-        pair_names = [[m.body(int(a)).name, m.body(int(b)).name] for a, b in keys]
-        pair_max = np.zeros(len(keys))
-        np.maximum.at(pair_max, pr, fp_depth)
-        pair_frames = np.bincount(pr[fp_depth > tol], minlength=len(keys))
-        for k in np.argsort(-pair_max)[: opt.worst]:
+        # per frame: the deepest contact and its pair (the first one at that depth)
+        np.maximum.at(depth, c.frame, d)
+        at_max = np.flatnonzero(d == depth[c.frame])
+        first = np.unique(c.frame[at_max], return_index=True)[1]
+        pair_idx[c.frame[at_max[first]]] = pr[at_max[first]]
+        # body pairs deeper than the tolerance, counted once per frame
+        over_fp = np.unique(c.frame[d > tol] * P + pr[d > tol])
+        np.add.at(n_over, over_fp // P, 1)
+        pair_names = [[m.body(int(k // nb)).name, m.body(int(k % nb)).name] for k in keys]
+        pair_max = np.zeros(P)
+        np.maximum.at(pair_max, pr, d)
+        pair_frames = np.bincount(over_fp % P, minlength=P)
+        for k in np.argsort(-pair_max, kind="stable")[: opt.worst]:
             worst.append(
                 {
                     "bodies": pair_names[k],
