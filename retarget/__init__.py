@@ -5,12 +5,16 @@ The tangent-space convention every piece shares is documented in
 """
 
 from retarget.casadi_kinematics import CasadiKinematics
+from retarget.ik import IKResult, JointLimitProjector, solve_ik
 from retarget.kinematics import JointLayout, Kinematics, MujocoKinematics, PointSet
 
 __all__ = [
     "CasadiKinematics",
+    "IKResult",
     "JointLayout",
+    "JointLimitProjector",
     "Kinematics",
     "MujocoKinematics",
     "PointSet",
+    "solve_ik",
 ]
