@@ -17,7 +17,8 @@ FOX = DATA / "fox-animations.glb"
 
 def test_glb_builds_a_model_and_writes_json(tmp_path, capsys):
     out = tmp_path / "fox.json"
-    rc = main(["check", str(FOX), "--clip", "Idle", "--floor", "auto", "--json", str(out)])
+    argv = ["check", str(FOX), "--clip", "Idle", "--floor", "auto", "--json", str(out)]
+    rc = main(argv)
     assert rc == 0
     text = capsys.readouterr().out
     assert "40 frames at 30 fps" in text and "(auto)" in text
@@ -27,6 +28,11 @@ def test_glb_builds_a_model_and_writes_json(tmp_path, capsys):
     assert rep["floor"]["mode"] == "auto"
     assert rep["summary"]["penetration_max_mm"] < 1.0
     assert rep["model"]["contact_source"] == "contact sites"
+    assert len(rep["families"]["contact"]["series"]["height"]) == 40
+    assert main([*argv, "--no-series"]) == 0
+    rep = json.loads(out.read_text())
+    assert rep["families"]["contact"]["series"] == {}
+    assert rep["summary"]["frames"] == 40
 
 
 def test_gate_exit_code_names_the_metric(capsys):

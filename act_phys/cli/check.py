@@ -56,6 +56,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--fps", type=float, help="frame rate of a qpos .npz without 'fps'")
     p.add_argument("--json", type=Path, metavar="OUT.json", help="write the full report")
+    p.add_argument(
+        "--no-series",
+        action="store_true",
+        help="leave the per-frame series out of the JSON (summary, thresholds, details only)",
+    )
     p.add_argument("--plot", type=Path, metavar="OUT.png", help="plot the per-frame series")
     p.add_argument(
         "--fail-on",
@@ -196,7 +201,7 @@ def run(args: argparse.Namespace) -> int:
     failing = report.gate(gates)
     print(report.table())
     if args.json is not None:
-        report.to_json(args.json)
+        report.to_json(args.json, series=not args.no_series)
         print(f"wrote {args.json}")
     if args.plot is not None:
         report.plot(args.plot)
