@@ -9,9 +9,10 @@ The tolerance is ``tol = 0.05 × max(scale, extent / 4)``: the larger of the sca
 quarter of the rest extent, so a long, low character (a snake, whose head chain can
 pass for a short leg) gets a tolerance that fits its length.
 
-- **Rest**: the ground is z = 0 when the rest pose stands on it (its lowest point within
-  ``tol`` of 0: glTF assets are authored on a floor, and a snake's mouth may dip
-  through it), else the rest pose's lowest point (BVH rest poses hang below the root).
+- **Rest**: the ground is the rest pose's lowest point, except when that point lies
+  less than ``tol`` below z = 0: then the floor is z = 0 and the point pokes through it
+  (glTF assets are authored on a floor, and a snake's mouth may dip into it). BVH rest
+  poses hang far below the root; characters built floating rest on their lowest point.
 - **Motions**: the ground of a clip is z = 0 unless the clip goes clearly below it (the
   5th percentile of its per-frame lowest point is below ``−tol``; then that level). A
   body's *near-ground fraction* is the mean over clips (each clip weighs the same,
@@ -210,7 +211,7 @@ def detect_contact_bodies(
     rest_low = _lowest(R0[None], p0[None], samples)[0]
     has_pts = ~np.isnan(rest_low)
     z_low = float(np.nanmin(rest_low)) if has_pts.any() else float(p0[:, 2].min())
-    ground0 = 0.0 if abs(z_low) <= tol else z_low
+    ground0 = 0.0 if -tol <= z_low < 0.0 else z_low
     clearance = rest_low - ground0
 
     frac: NDArray[np.float64] | None = None

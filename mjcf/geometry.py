@@ -15,11 +15,15 @@ Radii:
   dominates vertices but has no usable bone (a leaf joint, a joint coincident with its
   child) gets a sphere around those vertices.
 - **without a mesh**, ``r = clip(0.15 L, min(0.025 s, 0.4 L), 0.08 s)`` for a bone of
-  length ``L`` on a character of scale ``s``, but never so fat that it reaches below the
-  lowest rest point of the limb beyond it (``r <= gap / 2``: a shin must not poke
-  through the floor below the foot it carries); a leaf body without bones gets a sphere
-  with the radius of the bone that leads to it (so toe, beak and tail tips exist
-  physically).
+  length ``L`` on a character of scale ``s``, but at least ``sqrt(Σ r²)`` of the bones
+  it carries (Leonardo's rule: a trunk is as thick as the limbs it bears together, still
+  at most ``0.08 s``; a joint coincident with its child passes the child's on); a bone
+  that points down (steeper than 0.3) and whose capsule would reach below the lowest
+  rest point of the limb beyond it when that limb stands on the floor (a fat shin above
+  a flat foot) has its lower cap pulled up along
+  the bone (at most half its length) and then its radius reduced, so the bottom stays
+  half the gap above that point; a leaf body without an end site gets a sphere with the
+  radius of the bone that leads to it (so toe, beak and tail tips exist physically).
 
 Bones shorter than ``1e-4 s`` (zero-length bones, coincident joints) get no geometry,
 so nothing degenerate reaches MuJoCo.
@@ -54,6 +58,8 @@ __all__ = [
     "segment_distance",
 ]
 
+#: Largest radius of the length rule, relative to scale.
+LENGTH_RADIUS_MAX = 0.08
 #: Bones shorter than this fraction of the character's scale are zero-length.
 MIN_BONE_LENGTH = 1e-4
 #: A bone needs this many dominated vertices for a mesh-fitted radius.
@@ -138,7 +144,7 @@ class Geometry:
 def length_radius(length: float, scale: float) -> float:
     """Capsule radius of a bone of ``length`` m without a mesh (module docstring)."""
     lo = min(0.025 * scale, 0.4 * length)
-    return float(np.clip(0.15 * length, lo, 0.08 * scale))
+    return float(np.clip(0.15 * length, lo, LENGTH_RADIUS_MAX * scale))
 
 
 def segment_distance(
@@ -183,8 +189,10 @@ def _hull(points: NDArray[np.float64], max_faces: int, scale: float) -> trimesh.
     except Exception:  # qhull raises on flat or degenerate point sets
         return None
     h = cap_hull_faces(h, max_faces)
-    if len(h.faces) < 4 or not h.is_volume or mesh_volume(h) < 1e-9 * scale**3:
-        return None
+    # trimesh divides by the volume when it checks a flat hull; such hulls are refused.
+    with np.errstate(invalid="ignore", divide="ignore"):
+        if len(h.faces) < 4 or mesh_volume(h) < 1e-9 * scale**3 or not h.is_volume:
+            return None
     return h
 
 
@@ -240,21 +248,44 @@ def fit_geometry(
         for j in range(1, J):
             L = float(np.linalg.norm(skeleton.offsets[j]))
             incoming[j] = length_radius(L, s) if L >= min_len else 0.0
-        # Bottom-up, so each bone knows how low the limb beyond it reaches at rest.
+        # Bottom-up: each bone knows the cross-section of the limb it carries and how
+        # low that limb reaches at rest.
         subtree_low = np.full(J, np.inf)
+        area = np.zeros(J)  # Σ r² of the bones in each body (Leonardo's rule)
         by_body: list[list[Part]] = [[] for _ in range(J)]
         index = {n: i for i, n in enumerate(skeleton.names)}
+        coincident: list[list[int]] = [[] for _ in range(J)]
+        for j in range(1, J):
+            if np.linalg.norm(skeleton.offsets[j]) < min_len:
+                coincident[int(skeleton.parents[j])].append(j)
+        pts = np.concatenate((p, skeleton.rest_end_site_positions))
+        floor = float(pts[:, 2].min())
         for j in range(J - 1, -1, -1):
+            # A child at the joint itself passes its limbs' cross-section through.
+            area[j] = sum(area[c] for c in coincident[j])
             for kind, target, end in bones[j]:
-                r = length_radius(float(np.linalg.norm(end)), s)
+                L = float(np.linalg.norm(end))
+                r = length_radius(L, s)
+                e = np.array(end)
                 if kind == "bone":
                     c = index[target]
-                    z = min(p[j, 2], p[c, 2])
-                    gap = z - subtree_low[c]
-                    if gap > 0:
-                        # A fat shin must not poke below the foot it carries.
-                        r = min(r, max(0.5 * gap, MESH_RADIUS_MIN * s))
-                by_body[j].append(Part(j, kind, target, zero3, end, r, "bone-length", empty))
+                    r = min(max(r, float(np.sqrt(area[c]))), LENGTH_RADIUS_MAX * s)
+                    zs, ze = p[j, 2], float((R[j] @ end)[2] + p[j, 2])
+                    gap = min(zs, ze) - subtree_low[c]
+                    on_floor = subtree_low[c] <= floor + 0.05 * s
+                    drop = (zs - ze) / L
+                    if on_floor and drop > 0.3 and gap > 0 and r > 0.5 * gap:
+                        # Keep a steep bone's bottom above the limb it carries (a fat
+                        # shin must not poke through the floor below the foot): pull its
+                        # lower cap up along the bone, then thin what is left.
+                        need = r - 0.5 * gap
+                        t = min(need / drop, 0.5 * L)
+                        e = end * (1.0 - t / L)
+                        need -= t * drop
+                        if need > 0:
+                            r = max(r - need, MESH_RADIUS_MIN * s)
+                area[j] += r * r
+                by_body[j].append(Part(j, kind, target, zero3, e, r, "bone-length", empty))
             if not bones[j] and not skeleton.children[j]:
                 # A leaf without an end site: a sphere as big as the bone into it.
                 k = j
