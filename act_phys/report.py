@@ -49,7 +49,7 @@ import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -486,34 +486,34 @@ class Report:
         import matplotlib.pyplot as plt
 
         t = np.arange(self.frames) / self.fps
-        panels = []
+        panels: list[tuple[str, FamilyResult, tuple[str, ...], float]] = []
         c = self.families.get("contact")
         if c is not None and np.asarray(c.series.get("height", np.zeros((0, 0)))).size:
-            panels.append(("contact height (mm)", c, "height", 1000.0))
-            panels.append(("slide speed (m/s)", c, "slide_speed", 1.0))
+            panels.append(("contact height (mm)", c, ("height",), 1000.0))
+            panels.append(("slide speed (m/s)", c, ("slide_speed",), 1.0))
         g = self.families.get("ground")
         if g is not None:
             panels.append(("penetration / floating (mm)", g, ("penetration", "floating"), 1000.0))
         s = self.families.get("self_penetration")
         if s is not None:
-            panels.append(("self-penetration (mm)", s, "depth", 1000.0))
+            panels.append(("self-penetration (mm)", s, ("depth",), 1000.0))
         j = self.families.get("joint_limits")
         if j is not None:
-            panels.append(("joint-limit excess (deg)", j, "max_excess_deg", 1.0))
+            panels.append(("joint-limit excess (deg)", j, ("max_excess_deg",), 1.0))
         d = self.families.get("dynamics")
         if d is not None and "residual_force_ratio" in d.series:
-            panels.append(("residual force / mg", d, "residual_force_ratio", 1.0))
+            panels.append(("residual force / mg", d, ("residual_force_ratio",), 1.0))
         if not panels:
             raise InputError("nothing to plot: the report has no per-frame series")
         fig, axes = plt.subplots(len(panels), 1, figsize=(9, 1.9 * len(panels)), sharex=True)
         axes = np.atleast_1d(axes)
         for ax, (title, fam, keys, k) in zip(axes, panels, strict=True):
-            keys = keys if isinstance(keys, tuple) else (keys,)
+            columns = cast(Mapping[str, Any], dict(fam.details).get("columns") or {})
             for key in keys:
                 y = np.asarray(fam.series[key], dtype=np.float64) * k
                 if y.shape[0] != t.shape[0]:
                     continue
-                labels = fam.details.get("columns", {}).get(key) if fam.details else None
+                labels = columns.get(key)
                 if y.ndim == 2:
                     for i in range(y.shape[1]):
                         ax.plot(t, y[:, i], lw=0.8, label=labels[i] if labels else None)
@@ -555,7 +555,7 @@ def _worst_line(fam: FamilyResult) -> str:
         ("worst_pairs", "bodies", "max_mm"),
         ("worst_joints", "joint", "max_deg"),
     ):
-        items = det.get(key)
+        items: Any = det.get(key)
         if items:
             unit = "mm" if val.endswith("mm") else "deg"
             parts = []

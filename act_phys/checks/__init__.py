@@ -163,7 +163,7 @@ def check(
             raise InputError(f"floor height must be finite, got {floor}")
         floor_mode = "given"
 
-    ctx = CheckContext(model, qpos, fps, scale=scale or 0.0)
+    ctx = CheckContext(model, np.asarray(qpos, dtype=np.float64), fps, scale=scale or 0.0)
     T = ctx.num_frames
     for what, x in (("tracks", tracks), ("ground truth", gt)):
         if x is None:

@@ -342,16 +342,16 @@ class CheckContext:
         p.setflags(write=False)
         if quat is None:
             return p, None
-        L = np.empty((n, 9))
+        flat = np.empty((n, 9))
         for i, qu in enumerate(quat):
-            mujoco.mju_quat2Mat(L[i], qu)
-        L = L.reshape(n, 3, 3)
+            mujoco.mju_quat2Mat(flat[i], qu)
+        L = flat.reshape(n, 3, 3)
         R = np.empty((T, n, 3, 3))
         for k in range(3):
             R[..., k] = apply(L[:, :, k])
-        R = R.reshape(T, n, 9)
-        R.setflags(write=False)
-        return p, R
+        R9 = R.reshape(T, n, 9)
+        R9.setflags(write=False)
+        return p, R9
 
     @property
     def xpos(self) -> NDArray[np.float64]:

@@ -375,6 +375,7 @@ def _lowest_geometry(ctx: CheckContext, bodies: NDArray[np.int64]) -> LowestGeom
     if have.any():
         used = np.unique(np.concatenate([body_geoms(m, int(b)) for b in bodies[have]]))
         gx, gm = ctx._compose(m.geom_bodyid[used], m.geom_pos[used], m.geom_quat[used])
+        assert gm is not None
         _, gp = geom_lowest(m, used, gx, gm, aligned=True)
         where = np.searchsorted(used, geom[:, have])
         point[:, have] = gp[np.arange(T)[:, None], where]
@@ -509,7 +510,7 @@ def resolve_contact_bodies(
 # ---------------------------------------------------------------------- family
 
 
-def _pct(mask: NDArray[np.bool_]) -> float:
+def _pct(mask: NDArray[np.bool_] | np.bool_) -> float:
     return float(100.0 * np.mean(mask)) if mask.size else 0.0
 
 
@@ -545,6 +546,9 @@ def run(
     skating_any = skating.any(axis=1) if B else np.zeros(T, bool)
     slide_mm = speed / ctx.fps * 1000.0
     n_contact = int(in_contact.sum())
+    skate_mm: float | None
+    skate_speed: float | None
+    skate_max: float | None
     if n_contact:
         skate_mm = float(slide_mm[in_contact].mean())
         skate_speed = float(speed[in_contact].mean())

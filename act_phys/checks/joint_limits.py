@@ -42,10 +42,10 @@ def run(ctx: CheckContext, *, options: CheckOptions | None = None) -> FamilyResu
     q = ctx.qpos
     T = ctx.num_frames
     limited = np.flatnonzero(np.asarray(m.jnt_limited, dtype=bool))
-    ang_ids = [j for j in limited if int(m.jnt_type[j]) in (_HINGE, _BALL)]
-    lin_ids = [j for j in limited if int(m.jnt_type[j]) == _SLIDE]
-    ang_ids = np.asarray(ang_ids, dtype=np.int64)
-    lin_ids = np.asarray(lin_ids, dtype=np.int64)
+    ang_ids = np.asarray(
+        [j for j in limited if int(m.jnt_type[j]) in (_HINGE, _BALL)], dtype=np.int64
+    )
+    lin_ids = np.asarray([j for j in limited if int(m.jnt_type[j]) == _SLIDE], dtype=np.int64)
     ex_ang = np.zeros((T, len(ang_ids)))
     is_hinge = np.asarray([int(m.jnt_type[j]) == _HINGE for j in ang_ids], dtype=bool)
     if is_hinge.any():

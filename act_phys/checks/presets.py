@@ -155,7 +155,7 @@ def gmd_skating_ratio(
     return ratio, np.where(contact, vel_avg, 0.0)
 
 
-def gmd(ctx20: CheckContext, bodies: Sequence[int]) -> FamilyResult:
+def gmd(ctx20: CheckContext, bodies: Sequence[int] | NDArray[np.int64]) -> FamilyResult:
     """The ``gmd`` preset on a 20-fps context: the contact bodies' joint positions."""
     b = np.asarray(bodies, dtype=np.int64)
     feet = ctx20.xpos[:, b].copy()
@@ -207,7 +207,10 @@ def physdiff_metrics(points: ArrayLike, *, tolerance: float = 0.005) -> dict[str
 
 
 def physdiff(
-    ctx20: CheckContext, bodies: Sequence[int], *, tolerance: float = 0.005
+    ctx20: CheckContext,
+    bodies: Sequence[int] | NDArray[np.int64],
+    *,
+    tolerance: float = 0.005,
 ) -> FamilyResult:
     """The ``physdiff`` preset on a 20-fps context (definitions in the module doc)."""
     m = ctx20.model
@@ -248,7 +251,9 @@ def physdiff(
     )
 
 
-def run(ctx: CheckContext, preset: str, *, bodies: Sequence[int]) -> FamilyResult | None:
+def run(
+    ctx: CheckContext, preset: str, *, bodies: Sequence[int] | NDArray[np.int64]
+) -> FamilyResult | None:
     """The preset's family result (``None`` for ``"default"``), at 20 fps."""
     if preset not in PRESETS:
         raise InputError(f"unknown preset {preset!r}; presets: {list(PRESETS)}")
