@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import mujoco
 import numpy as np
 import pytest
 from _checks_models import G, biped, single_geom, two_capsules
 
 from act_phys.checks import contact
-from act_phys.checks.base import CheckContext, CheckOptions
+from act_phys.checks.base import CheckContext, CheckOptions, model_scale
 from act_phys.errors import InputError
 
 
@@ -89,3 +91,33 @@ def test_options_validate():
         CheckOptions(worst=-1)
     assert CheckOptions(contact_height=0.05).absolute("contact_height", 2.0) == 0.05
     assert CheckOptions().absolute("contact_height", 2.0) == pytest.approx(0.06)
+
+
+ROBOTS = Path(__file__).resolve().parents[1] / "examples" / "robots"
+
+
+def test_robot_scale_is_the_root_to_feet_drop():
+    spec = mujoco.MjSpec()
+    base = spec.worldbody.add_body(name="base", pos=[0, 0, 1])
+    base.add_freejoint()
+    base.add_geom(type=G.mjGEOM_BOX, size=[0.1, 0.1, 0.1])
+    for side, y in (("l", 0.1), ("r", -0.1)):
+        parent = base
+        for link in ("hip", "knee", "ankle"):
+            parent = parent.add_body(
+                name=f"{side}_{link}", pos=[0, y if link == "hip" else 0, -0.3]
+            )
+            parent.add_joint(type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 1, 0])
+            parent.add_geom(type=G.mjGEOM_SPHERE, size=[0.05, 0, 0])
+    m = spec.compile()
+    # ankles 0.9 m below the base origin, their spheres 5 cm lower still
+    assert model_scale(m) == pytest.approx(0.95)
+
+
+@pytest.mark.skipif(not (ROBOTS / "unitree_g1" / "g1.xml").is_file(), reason="no G1 model")
+def test_unitree_g1_contact_bodies_and_scale():
+    m = mujoco.MjModel.from_xml_path(str(ROBOTS / "unitree_g1" / "g1.xml"))
+    ids, src = contact.resolve_contact_bodies(m)
+    assert src == "name hints"
+    assert [m.body(int(i)).name for i in ids] == ["left_ankle_roll_link", "right_ankle_roll_link"]
+    assert 0.7 < model_scale(m) < 0.85

@@ -65,7 +65,7 @@ def _scale_source(model: mujoco.MjModel, scale: float | None) -> str:
         return "given"
     if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, SCALE_NUMERIC) >= 0:
         return f"model numeric {SCALE_NUMERIC!r}"
-    return "half the body-position height at qpos0"
+    return "root-to-feet drop at qpos0"
 
 
 def _frames_of(x: Any) -> int | None:

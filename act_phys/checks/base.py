@@ -50,9 +50,13 @@ _T = TypeVar("_T")
 def model_scale(model: mujoco.MjModel) -> float:
     """Characteristic size of the body in ``model``, m.
 
-    The ``act_phys_scale`` custom numeric when the model was built by mjcf; otherwise
-    (a robot MJCF) the height of the model's bounding box at ``qpos0`` over its bodies'
-    positions, half of which approximates leg length for legged robots.
+    The ``act_phys_scale`` custom numeric when the model was built by mjcf (the
+    skeleton's leg length, see :attr:`act_phys.Skeleton.scale`). Otherwise (a robot MJCF)
+    the same quantity measured at ``qpos0``: the drop from the root body's origin to the
+    lowest geometry of the default contact bodies
+    (:func:`act_phys.checks.contact.resolve_contact_bodies`) — 0.79 m for Unitree G1,
+    0.45 m for Go1 standing straight-legged; failing that, half the height of the body
+    positions.
     """
     nid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, SCALE_NUMERIC)
     if nid >= 0:
@@ -60,7 +64,19 @@ def model_scale(model: mujoco.MjModel) -> float:
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
     z = data.xpos[1:, 2] if model.nbody > 1 else data.xpos[:, 2]
-    return max(0.5 * float(z.max() - z.min()), 1e-3)
+    fallback = max(0.5 * float(z.max() - z.min()), 1e-3)
+    if model.nbody < 2:
+        return fallback
+    from act_phys.checks.contact import lowest_heights, resolve_contact_bodies
+
+    bodies, _ = resolve_contact_bodies(model)
+    if bodies.size == 0:
+        return fallback
+    ctx = CheckContext(model, model.qpos0[None].copy(), 30.0, scale=1.0)
+    low = float(lowest_heights(ctx, bodies).min())
+    root = 1 + int(np.argmin(model.body_parentid[1:] != 0)) if model.nbody > 1 else 0
+    drop = float(data.xpos[root, 2]) - low
+    return drop if np.isfinite(drop) and drop > 1e-3 else fallback
 
 
 @dataclass(frozen=True)

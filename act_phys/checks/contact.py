@@ -498,7 +498,7 @@ def resolve_contact_bodies(
     leaves = [b for b in range(1, model.nbody) if children[b] == 0 and model.body_weldid[b] != 0]
     if not leaves:
         return np.zeros(0, np.int64), "none"
-    ctx = CheckContext(model, model.qpos0[None].copy(), 30.0)
+    ctx = CheckContext(model, model.qpos0[None].copy(), 30.0, scale=1.0)
     low = lowest_geometry(ctx, leaves)
     z = low.height[0]
     allz = ctx.xpos[0, 1:, 2]
