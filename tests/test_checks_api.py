@@ -137,3 +137,14 @@ def test_cli_bad_input_exits_2_and_writes_nothing(robot_files, capsys):
     rc = main(["check", str(d / "motion.npz"), "--model", str(xml), "--fail-on", "x=>1"])
     assert rc == 2
     assert issubclass(InputError, ActPhysError)
+
+
+@pytest.mark.parametrize("T", [1, 2])
+@pytest.mark.parametrize("preset", ["default", "gmd", "physdiff"])
+def test_very_short_clips(T, preset):
+    m = biped()
+    rep = act_phys.check(m, np.tile(m.qpos0, (T, 1)), 30.0, preset=preset, floor="auto")
+    assert rep.frames == T
+    assert rep["penetration_max_mm"] == pytest.approx(0.0, abs=1e-9)
+    assert rep["foot_skating_ratio"] == 0.0
+    json.loads(rep.to_json())
