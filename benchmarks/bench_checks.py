@@ -9,7 +9,9 @@ mjcf defaults, concatenated and tiled to ``--frames`` frames. The floor is a bar
 loop over the same frames of ``mj_kinematics`` + ``mj_collision`` on the same model (for
 the geometric families) and of ``mj_inverse`` with qpos/qvel/qacc set (for dynamics).
 Each family's frames/s includes the shared per-frame pass (kinematics + collision +
-copying the arrays out) it needs; "geometric (1-4)" is the pass plus the four geometric
+copying the body frames and penetrating contacts out) it needs — run on a copy of the
+model whose world-welded geoms (the floor plane) do not collide, since ground contact is
+measured analytically, while the floor loop runs on the model as built; "geometric (1-4)" is the pass plus the four geometric
 families, as ``act_phys.check`` runs them. One core: BLAS/OpenMP threads are pinned to 1.
 Best of ``--repeat`` runs.
 """
@@ -30,20 +32,11 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 import act_phys  # noqa: E402
+from _machine import machine  # noqa: E402
 from act_phys.checks import contact, ground, joint_limits, self_penetration  # noqa: E402
 from act_phys.checks.base import CheckContext, CheckOptions  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def fox_clip(frames: int) -> tuple[mujoco.MjModel, np.ndarray, float]:
@@ -91,7 +84,7 @@ def main() -> None:
     model, qpos, fps = fox_clip(args.frames)
     T = qpos.shape[0]
     opt = CheckOptions()
-    print(f"machine: {_cpu()}, {platform.system()} {platform.machine()}, 1 thread")
+    print(f"machine: {machine()}; BLAS/OpenMP pinned to 1 thread")
     print(
         f"python {platform.python_version()}, mujoco {mujoco.__version__}, numpy {np.__version__}"
     )
