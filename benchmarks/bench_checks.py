@@ -11,9 +11,10 @@ the geometric families) and of ``mj_inverse`` with qpos/qvel/qacc set (for dynam
 Each family's frames/s includes the shared per-frame pass (kinematics + collision +
 copying the body frames and penetrating contacts out) it needs — run on a copy of the
 model whose world-welded geoms (the floor plane) do not collide, since ground contact is
-measured analytically, while the floor loop runs on the model as built; "geometric (1-4)" is the pass plus the four geometric
-families, as ``act_phys.check`` runs them. One core: BLAS/OpenMP threads are pinned to 1.
-Best of ``--repeat`` runs.
+measured analytically, while the floor loop runs on the model as built. "geometric
+(1-4)" is the pass plus the four geometric families, as ``act_phys.check`` runs them.
+One core: BLAS/OpenMP threads are pinned to 1. Each item is timed once per round, the
+floor beside it, and the best of ``--repeat`` rounds is kept.
 """
 
 from __future__ import annotations
@@ -30,9 +31,9 @@ from pathlib import Path  # noqa: E402
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
+from _machine import machine  # noqa: E402
 
 import act_phys  # noqa: E402
-from _machine import machine  # noqa: E402
 from act_phys.checks import contact, ground, joint_limits, self_penetration  # noqa: E402
 from act_phys.checks.base import CheckContext, CheckOptions  # noqa: E402
 
