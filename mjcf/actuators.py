@@ -1,24 +1,33 @@
-"""Position actuators sized by the mass each joint moves (off by default).
+"""Position actuators sized by the mass each joint moves (off by default), and the
+joint armature that keeps light distal bodies stable.
 
-For every non-root skeleton joint ``j`` (its rotation; slides and the free root are not
-actuated), with ``I_j`` the largest principal moment of the inertia of ``j``'s subtree
-about the joint at rest (kg·m²), ``m_j`` the subtree mass, ``M`` the total mass, ``r_j``
-the reach (largest distance from the joint to the subtree's bodies and geoms at rest),
-``s`` the character's scale and ``g = 9.81 m/s²``:
+Every non-root skeleton joint ``j`` gets one position servo per degree of freedom
+(the free root is not actuated). With ``I_a`` the moment of inertia of ``j``'s subtree
+at rest about the servo's axis ``a`` through the joint (kg·m², plus the armature),
+``m_j`` the subtree mass, ``M`` the total mass, ``r_j`` the reach (largest distance from
+the joint to the subtree's bodies and geoms at rest), ``s`` the character's scale and
+``g = 9.81 m/s²``:
 
-- ``kp = I_j ω²`` with ``ω = OMEGA_FROUDE × sqrt(g / s)``: every joint's servo has the
-  same natural frequency in Froude-scaled time, so a mouse and a horse are equally
-  stiff relative to their own gait timescale (``ω ≈ 33 rad/s`` for a 0.9 m leg);
-- ``kv = 2 ζ I_j ω`` with ``ζ = 1`` (critically damped against the subtree's inertia);
-- ``forcerange = ± g r_j (C_SUBTREE m_j + C_BODY M)`` N·m: twice the torque that holds
-  the subtree out horizontally, plus a quarter of the body weight at the reach for the
-  joints that carry the body through ground contact (≈ 130 N·m at a 70 kg human's
-  knee, ≈ 370 N·m at the hip).
+- rotation: ``kp = I_a ω²`` with ``ω = OMEGA_FROUDE × sqrt(g / s)`` (every servo has
+  the same natural frequency in Froude-scaled time, so a mouse and a horse are equally
+  stiff relative to their own gait timescale; ``ω ≈ 33 rad/s`` for ``s = 0.9 m``),
+  ``kv = 2 ζ I_a ω`` with ``ζ = 1`` (critically damped per axis), and
+  ``forcerange = ± g r_j (C_SUBTREE m_j + C_BODY M)`` N·m: twice the torque that holds
+  the subtree out horizontally plus a quarter of the body weight at the reach, for the
+  joints that carry the body through ground contact;
+- slides (joints the reference motions translate, e.g. a glTF rig's hips below its
+  armature root): ``kp = m_j ω²`` N/m, ``kv = 2 ζ m_j ω``, ``forcerange = ± g (C_SUBTREE
+  m_j + C_BODY M)`` N, so the servo carries the subtree like a rotation servo does.
 
-A ball joint gets three actuators ``<joint>_x``, ``_y``, ``_z`` whose lengths are the
-components of its rotation vector (MuJoCo's ball-joint transmission with unit gear
-axes in the body frame); a hinge gets one named like the hinge. Control 0 holds the
-rest pose.
+A ball joint's three servos ``<body>_x``, ``_y``, ``_z`` act on the components of its
+rotation vector (MuJoCo's ball transmission with unit gear axes in the body frame); a
+hinge's or slide's servo is named like the joint. Control 0 holds the rest pose.
+
+Armature: every ball and hinge dof gets ``ARMATURE × M s²`` kg·m² and every slide dof
+``ARMATURE × M`` kg (about 3e-4 kg·m² on a 35 kg human): far below any limb's
+inertia, but it keeps fingers, ear tips and the geometry-less placeholder bodies from
+destabilising the integrator when they hit something (without it a passive CMU or fox
+model blows up within a second of falling).
 """
 
 from __future__ import annotations
@@ -30,30 +39,48 @@ import numpy as np
 
 from mjcf.joint_map import JointMap
 
-__all__ = ["C_BODY", "C_SUBTREE", "OMEGA_FROUDE", "ActuatorGain", "actuator_gains", "add_actuators"]
+__all__ = [
+    "ARMATURE",
+    "C_BODY",
+    "C_SUBTREE",
+    "OMEGA_FROUDE",
+    "Servo",
+    "add_actuators",
+    "armature",
+    "servos",
+]
 
 OMEGA_FROUDE = 10.0
 ZETA = 1.0
 C_SUBTREE = 2.0
 C_BODY = 0.25
 G = 9.81
+#: Joint armature relative to total mass × scale².
+ARMATURE = 1e-5
+
+
+def armature(total_mass: float, scale: float, *, slide: bool = False) -> float:
+    """Armature of a non-root dof, kg·m² (rotation) or kg (slide): module docstring."""
+    return ARMATURE * float(total_mass) * (1.0 if slide else float(scale) ** 2)
 
 
 @dataclass(frozen=True)
-class ActuatorGain:
-    """Gains of one skeleton joint's actuators."""
+class Servo:
+    """One position actuator: its ``name``, the MuJoCo ``target`` joint, the ``gear``
+    axis of a ball joint (``None`` otherwise), gains and force limit, and the skeleton
+    ``joint`` it belongs to."""
 
-    joint: str
+    name: str
+    target: str
+    gear: tuple[float, float, float] | None
     kp: float
     kv: float
-    torque: float
-    subtree_mass: float
-    inertia: float
-    reach: float
+    force: float
+    joint: str
 
 
-def actuator_gains(model: mujoco.MjModel, jm: JointMap, scale: float) -> list[ActuatorGain]:
-    """Gains for every non-root joint of a compiled model (rules in the docstring)."""
+def servos(model: mujoco.MjModel, jm: JointMap, scale: float) -> list[Servo]:
+    """The servos of a compiled model (rules in the module docstring)."""
     d = mujoco.MjData(model)
     mujoco.mj_kinematics(model, d)
     mujoco.mj_comPos(model, d)
@@ -61,58 +88,81 @@ def actuator_gains(model: mujoco.MjModel, jm: JointMap, scale: float) -> list[Ac
     M = float(model.body_subtreemass[ids[0]])
     omega = OMEGA_FROUDE * np.sqrt(G / scale)
     sk = jm.skeleton
-    # Subtree membership by skeleton parents (body ids follow the same tree).
     members: list[list[int]] = [[j] for j in range(sk.num_joints)]
     for j in range(sk.num_joints - 1, 0, -1):
         members[int(sk.parents[j])].extend(members[j])
-    out = []
+    out: list[Servo] = []
     for j in range(1, sk.num_joints):
-        pj = d.xpos[ids[j]]
+        b = ids[j]
+        pj = d.xpos[b]
         inertia = np.zeros((3, 3))
         reach = 0.0
         for k in members[j]:
-            b = ids[k]
-            m = float(model.body_mass[b])
-            c = d.xipos[b] - pj
-            Rk = d.ximat[b].reshape(3, 3)
-            inertia += Rk @ np.diag(model.body_inertia[b]) @ Rk.T
-            inertia += m * (float(c @ c) * np.eye(3) - np.outer(c, c))
-            reach = max(reach, float(np.linalg.norm(d.xpos[b] - pj)))
-            g0, n = int(model.body_geomadr[b]), int(model.body_geomnum[b])
+            bk = ids[k]
+            c = d.xipos[bk] - pj
+            Rk = d.ximat[bk].reshape(3, 3)
+            inertia += Rk @ np.diag(model.body_inertia[bk]) @ Rk.T
+            inertia += float(model.body_mass[bk]) * (float(c @ c) * np.eye(3) - np.outer(c, c))
+            reach = max(reach, float(np.linalg.norm(d.xpos[bk] - pj)))
+            g0, n = int(model.body_geomadr[bk]), int(model.body_geomnum[bk])
             for g in range(g0, g0 + n):
-                reach = max(
-                    reach, float(np.linalg.norm(d.geom_xpos[g] - pj)) + float(model.geom_rbound[g])
+                dist = float(np.linalg.norm(d.geom_xpos[g] - pj)) + float(model.geom_rbound[g])
+                reach = max(reach, dist)
+        m_sub = float(model.body_subtreemass[b])
+        load = C_SUBTREE * m_sub + C_BODY * M
+        torque = G * max(reach, 1e-6) * load
+        names = jm.joint_names[j]
+        n_slide = 3 if jm.slides[j] else 0
+        for name in names[:n_slide]:
+            kp = m_sub * omega**2
+            out.append(Servo(name, name, None, kp, 2 * ZETA * m_sub * omega, G * load, sk.names[j]))
+        R = d.xmat[b].reshape(3, 3)
+        for name in names[n_slide:]:
+            jid = model.joint(name).id
+            if model.jnt_type[jid] == mujoco.mjtJoint.mjJNT_BALL:
+                for k, a in enumerate("xyz"):
+                    axis = R[:, k]
+                    I_a = float(axis @ inertia @ axis) + float(
+                        model.dof_armature[model.jnt_dofadr[jid] + k]
+                    )
+                    out.append(
+                        Servo(
+                            f"{jm.body_names[j]}_{a}",
+                            name,
+                            tuple(np.eye(3)[k]),
+                            I_a * omega**2,
+                            2 * ZETA * I_a * omega,
+                            torque,
+                            sk.names[j],
+                        )
+                    )
+            else:
+                axis = d.xaxis[jid]
+                I_a = float(axis @ inertia @ axis) + float(
+                    model.dof_armature[model.jnt_dofadr[jid]]
                 )
-        I = max(float(np.linalg.eigvalsh(inertia).max()), 1e-12)
-        m_sub = float(model.body_subtreemass[ids[j]])
-        kp = I * omega**2
-        kv = 2.0 * ZETA * I * omega
-        torque = G * max(reach, 1e-6) * (C_SUBTREE * m_sub + C_BODY * M)
-        out.append(ActuatorGain(sk.names[j], kp, kv, torque, m_sub, I, reach))
+                out.append(
+                    Servo(
+                        name,
+                        name,
+                        None,
+                        I_a * omega**2,
+                        2 * ZETA * I_a * omega,
+                        torque,
+                        sk.names[j],
+                    )
+                )
     return out
 
 
-def add_actuators(spec: mujoco.MjSpec, jm: JointMap, gains: list[ActuatorGain]) -> list[str]:
-    """Add the position actuators of ``gains`` to ``spec``; returns their names."""
-    names = []
-    sk = jm.skeleton
-    for g in gains:
-        j = sk.index(g.joint)
-        rot_joints = jm.joint_names[j][3 * jm.slides[j] :]
-        if jm.joint_type == "ball":
-            targets = [
-                (f"{jm.body_names[j]}_{a}", rot_joints[0], np.eye(3)[i])
-                for i, a in enumerate("xyz")
-            ]
-        else:
-            targets = [(n, n, None) for n in rot_joints]
-        for name, target, axis in targets:
-            act = spec.add_actuator(name=name, target=target, trntype=mujoco.mjtTrn.mjTRN_JOINT)
-            if axis is not None:
-                act.gear = [*axis, 0.0, 0.0, 0.0]
-            act.set_to_position(kp=g.kp, kv=g.kv)
-            act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
-            act.forcerange = [-g.torque, g.torque]
-            act.info = g.joint
-            names.append(name)
-    return names
+def add_actuators(spec: mujoco.MjSpec, servo_list: list[Servo]) -> list[str]:
+    """Add ``servo_list`` to ``spec`` as position actuators; returns their names."""
+    for s in servo_list:
+        act = spec.add_actuator(name=s.name, target=s.target, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        if s.gear is not None:
+            act.gear = [*s.gear, 0.0, 0.0, 0.0]
+        act.set_to_position(kp=s.kp, kv=s.kv)
+        act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.forcerange = [-s.force, s.force]
+        act.info = s.joint
+    return [s.name for s in servo_list]

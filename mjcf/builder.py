@@ -11,7 +11,8 @@
    sites, the character's scale as the custom numeric ``act_phys_scale``;
 5. a floor, a light and a camera that tracks the character's centre of mass;
 6. rest-pose collision filtering (:mod:`mjcf.collision`);
-7. optional position actuators (:mod:`mjcf.actuators`).
+7. optional position actuators and, always, a small joint armature
+   (:mod:`mjcf.actuators`); the integrator is ``implicitfast``.
 
 Every element's ``info`` is the skeleton joint it comes from, so when MuJoCo refuses
 the model the :class:`~act_phys.errors.ModelBuildError` names that joint.
@@ -40,7 +41,7 @@ from act_phys.errors import InputError, ModelBuildError, MotionError
 from act_phys.motion import Motion
 from act_phys.rotations import matrix_to_quat
 from act_phys.skeleton import Skeleton
-from mjcf.actuators import actuator_gains, add_actuators
+from mjcf.actuators import add_actuators, armature, servos
 from mjcf.collision import ExcludedPair, rest_overlaps, self_contacts
 from mjcf.contacts import ContactBody, detect_contact_bodies
 from mjcf.geometry import Geometry, Part, fit_geometry
@@ -325,6 +326,9 @@ def build(
     name = sk.source.path.rsplit("/", 1)[-1].rsplit(".", 1)[0] if sk.source.path else ""
     spec.modelname = name or "act_phys_character"
     spec.compiler.degree = False
+    # Position servos and contacts on light distal bodies are stiff: MuJoCo's
+    # recommended implicit-in-velocity integrator keeps them stable where Euler is not.
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.visual.global_.offwidth = 1920
     spec.visual.global_.offheight = 1080
     spec.add_numeric(name=SCALE_NUMERIC, data=[float(s)], size=1)
@@ -367,6 +371,9 @@ def build(
         castshadow=True,
     )
 
+    total_mass = raw_mass * mass_scale
+    arm_rot = armature(total_mass, s)
+    arm_slide = armature(total_mass, s, slide=True)
     bodies: list[mujoco.MjsBody] = []
     joints_of: list[list[mujoco.MjsJoint]] = []
     n_limited = 0
@@ -385,6 +392,8 @@ def build(
             )
         b.info = src
         js = add_joints(b, jm, j)
+        for jt in js[1:] if j == 0 else js:
+            jt.armature = arm_slide if jt.type == mujoco.mjtJoint.mjJNT_SLIDE else arm_rot
         if limits is not None and j > 0:
             n_limited += _apply_limits(js, jm, j, limits)
         for part in geo.of_body(j):
@@ -488,8 +497,7 @@ def build(
     # ------------------------------------------------------------ actuators
     n_act = 0
     if options.actuators:
-        gains = actuator_gains(model, jm, s)
-        n_act = len(add_actuators(spec, jm, gains))
+        n_act = len(add_actuators(spec, servos(model, jm, s)))
         model = _compile(spec, "actuators")
 
     # ------------------------------------------------------------ report

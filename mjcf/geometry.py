@@ -184,13 +184,13 @@ def cap_hull_faces(hull: trimesh.Trimesh, max_faces: int) -> trimesh.Trimesh:
 def _hull(points: NDArray[np.float64], max_faces: int, scale: float) -> trimesh.Trimesh | None:
     if len(points) < 4:
         return None
-    try:
-        h = trimesh.convex.convex_hull(points)
-    except Exception:  # qhull raises on flat or degenerate point sets
-        return None
-    h = cap_hull_faces(h, max_faces)
-    # trimesh divides by the volume when it checks a flat hull; such hulls are refused.
+    # trimesh divides by the volume while orienting a flat hull; such hulls are refused.
     with np.errstate(invalid="ignore", divide="ignore"):
+        try:
+            h = trimesh.convex.convex_hull(points)
+        except Exception:  # qhull raises on flat or degenerate point sets
+            return None
+        h = cap_hull_faces(h, max_faces)
         if len(h.faces) < 4 or mesh_volume(h) < 1e-9 * scale**3 or not h.is_volume:
             return None
     return h

@@ -63,7 +63,8 @@ class BuildOptions:
     contact_bodies : sequence of str, optional
         Joint (or body) names that carry ground contact, replacing the detection.
     actuators : bool
-        Add position actuators (gains scaled by the mass each joint moves).
+        Add position actuators on every rotation and slide dof (gains scaled by the
+        mass each joint moves; see :mod:`mjcf.actuators`).
     hull_max_faces : int
         Face cap of each convex hull (>= 8).
     translations : "auto" or "none"

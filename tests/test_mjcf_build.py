@@ -188,6 +188,26 @@ def test_actuators_scale_with_the_mass_they_move() -> None:
     h = mjcf.build(sk, options=BuildOptions(actuators=True, joint_type="hinge3"))
     assert h.model.nu == 3 * (sk.num_joints - 1)
     assert h.model.actuator(0).name == h.model.joint(h.model.actuator_trnid[0, 0]).name
+    # Slides are servoed too, so tracking can hold a translating joint.
+    m = synthetic.random_motion(sk, 20, translations=(4,))
+    s = mjcf.build(sk, motions=[m], options=BuildOptions(actuators=True))
+    assert s.model.nu == 3 * (sk.num_joints - 1) + 3
+    assert s.model.actuator("Head_tx").trnid[0] == s.model.joint("Head_tx").id
+
+
+@pytest.mark.parametrize("actuators", [False, True])
+def test_simulation_is_stable(actuators: bool) -> None:
+    """A second of simulation from the rest pose, passive (a ragdoll falling) or holding
+    the rest pose with the servos, stays finite (armature + implicitfast)."""
+    sk = synthetic.dragon()
+    b = mjcf.build(sk, options=BuildOptions(actuators=actuators))
+    assert b.model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    assert np.all(b.model.dof_armature[6:] > 0)
+    d = mujoco.MjData(b.model)
+    for _ in range(500):
+        mujoco.mj_step(b.model, d)
+    assert d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number == 0
+    assert np.all(np.isfinite(d.qpos))
 
 
 def test_slide_joints_where_motions_translate() -> None:

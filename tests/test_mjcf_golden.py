@@ -32,4 +32,4 @@ def test_emitted_xml_matches_golden() -> None:
     assert xml == GOLDEN.read_text(encoding="utf-8")
     # And the golden file is a model MuJoCo loads as it is.
     model = mujoco.MjModel.from_xml_string(xml)
-    assert model.nbody == 4 and model.nu == 6
+    assert model.nbody == 4 and model.nu == 9  # 2 hinge triples + 1 slide triple
