@@ -171,6 +171,11 @@ def _apply_limits(joints: list[mujoco.MjsJoint], jm: JointMap, j: int, limits: A
     rot = joints[3 * jm.slides[j] :]
     n = 0
     if jm.joint_type == "ball":
+        if name in limits.hinge:
+            raise InputError(
+                f"joint {name!r}: per-axis (hinge) limits need joint_type='hinge3'; a ball "
+                "joint takes a cone angle"
+            )
         angle = limits.ball.get(name)
         if angle is not None:
             rot[0].range = [0.0, float(min(angle, math.pi))]
@@ -178,9 +183,13 @@ def _apply_limits(joints: list[mujoco.MjsJoint], jm: JointMap, j: int, limits: A
             n += 1
         return n
     rows = limits.hinge.get(name)
+    lim_order = limits.orders.get(name, jm.orders[j])
+    if rows is None and name in limits.ball:
+        # A cone on a hinge triple: the box [-a, a] on every axis (as mjcf.limits.merge).
+        a = float(limits.ball[name])
+        rows, lim_order = np.array([[-a, a]] * 3), jm.orders[j]
     if rows is None:
         return 0
-    lim_order = limits.orders.get(name, jm.orders[j])
     for k, axis in enumerate(jm.orders[j]):
         lo, hi = rows[lim_order.index(axis)]
         if np.isfinite(lo) and np.isfinite(hi):

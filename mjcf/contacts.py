@@ -109,7 +109,11 @@ def _samples(
     for j in range(J):
         parts = geometry.of_body(j)
         if verts is not None:
-            ids = np.unique(np.concatenate([pt.vertex_ids for pt in parts])) if parts else []
+            ids: NDArray[np.int64] = (
+                np.unique(np.concatenate([pt.vertex_ids for pt in parts]))
+                if parts
+                else np.zeros(0, dtype=np.int64)
+            )
             if len(ids):
                 local = (verts[ids] - p[j]) @ R[j]
                 if len(local) > MAX_POINTS:
@@ -283,21 +287,22 @@ def detect_contact_bodies(
         # Nothing qualifies (a clip that never touches the ground): the character
         # still rests on its lowest bodies.
         lowest = float(np.nanmin(clearance))
-        for j in np.flatnonzero(has_pts & (clearance <= lowest + 0.25 * tol)):
+        for jj in np.flatnonzero(has_pts & (clearance <= lowest + 0.25 * tol)):
+            k = int(jj)
             chosen.append(
                 ContactBody(
-                    int(j),
-                    names[j],
-                    point(int(j)),
-                    f"fallback: lowest body at rest (clearance {clearance[j]:.3g} m)",
-                    float(clearance[j]),
-                    fraction(int(j)),
+                    k,
+                    names[k],
+                    point(k),
+                    f"fallback: lowest body at rest (clearance {clearance[k]:.3g} m)",
+                    float(clearance[k]),
+                    fraction(k),
                 )
             )
     cand = {c.index for c in chosen}
     drop = set()
-    for c in chosen:
-        a = c.index
+    for cb in chosen:
+        a = cb.index
         for d in cand:
             if d == a or a not in skeleton.ancestors(d):
                 continue

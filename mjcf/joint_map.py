@@ -387,8 +387,7 @@ class JointMap:
         q[:, a0 : a0 + 3] = motion.root_pos
         q[:, a0 + 3 : a0 + 7] = motion.rotations[:, 0]
         rel = quat_mul(quat_conj(sk.rest_local_rotations)[None, 1:], motion.rotations[:, 1:])
-        idx = np.arange(1, J)
-        radr = np.array([self.rotation_adr(j) for j in idx], dtype=np.int64)
+        radr = np.array([self.rotation_adr(j) for j in range(1, J)], dtype=np.int64)
         if self.joint_type == "ball":
             cols = radr[:, None] + np.arange(4)[None]
             q[:, cols] = rel
@@ -431,8 +430,7 @@ class JointMap:
         a0 = self.qpos_adr[0]
         root = q[:, a0 : a0 + 3].copy()
         rot[:, 0] = q[:, a0 + 3 : a0 + 7]
-        idx = np.arange(1, J)
-        radr = np.array([self.rotation_adr(j) for j in idx], dtype=np.int64)
+        radr = np.array([self.rotation_adr(j) for j in range(1, J)], dtype=np.int64)
         if self.joint_type == "ball":
             rel = q[:, radr[:, None] + np.arange(4)[None]]
         else:

@@ -143,6 +143,18 @@ def test_rest_overlaps_are_excluded_and_reported() -> None:
     assert self_contacts(b.model) == []
 
 
+def test_limits_from_a_toml_file(tmp_path) -> None:
+    sk = synthetic.biped()
+    m = synthetic.random_motion(sk, 30, seed=5)
+    path = tmp_path / "limits.toml"
+    path.write_text("[joints.LeftLeg]\nmax_deg = 30\n\n[joints.Neck]\nfree = true\n")
+    b = mjcf.build(sk, motions=[m], options=BuildOptions(limits=path))
+    np.testing.assert_allclose(b.model.joint("LeftLeg").range, [0, np.radians(30)])
+    assert not b.model.joint("Neck").limited[0]
+    assert b.model.joint("RightLeg").limited[0]  # inferred for the joints not listed
+    assert str(path) in b.info["limits"]["source"]
+
+
 def test_limits_are_written_and_contain_the_reference() -> None:
     sk = synthetic.biped()
     m = synthetic.random_motion(sk, 60, amplitude=1.0, seed=4)
@@ -162,6 +174,17 @@ def test_limits_are_written_and_contain_the_reference() -> None:
                 assert lo == 0 and angle.max() <= hi + 1e-9
             else:
                 assert lo - 1e-9 <= q[:, a].min() and q[:, a].max() <= hi + 1e-9
+    # Given limits: a cone becomes a box on a hinge triple; per-axis limits need hinges.
+    from mjcf.limits import JointLimits
+
+    cone = JointLimits(ball={"LeftLeg": 0.5})
+    h = mjcf.build(sk, options=BuildOptions(joint_type="hinge3", limits=cone))
+    for axis in "zxy":
+        np.testing.assert_allclose(h.model.joint(f"LeftLeg_{axis}").range, [-0.5, 0.5])
+    assert h.info["limits"]["limited_joints"] == 3
+    box = JointLimits(hinge={"LeftLeg": np.array([[-1, 1], [-0.2, 0.3], [0, 0.1]])})
+    with pytest.raises(InputError, match="hinge3"):
+        mjcf.build(sk, options=BuildOptions(limits=box))
     free = mjcf.build(sk, motions=[m], options=BuildOptions(limits="none"))
     assert not free.model.jnt_limited.any()
     # 'auto' without reference motions leaves the joints free, and says so.
