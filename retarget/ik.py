@@ -24,6 +24,7 @@ limits as inequalities, solved by daqp), for comparison; ``"dls"`` is the defaul
 
 from __future__ import annotations
 
+import contextlib
 import time
 from dataclasses import dataclass
 
@@ -128,6 +129,20 @@ class JointLimitProjector:
             out_hi = (qs >= self.hi - tol) & (g > 0)
             out[:, self.v] = out_lo | out_hi
         return out
+
+
+def _one_blas_thread() -> contextlib.AbstractContextManager:
+    """Pin BLAS to one thread for the many small solves of IK.
+
+    OpenBLAS threads a 165 x 165 solve or J^T J; on a shared 2-core machine the
+    threads wait for each other and a 0.4 ms solve becomes 10-30 ms (the fox IK ran
+    15x slower). Without threadpoolctl this is a no-op.
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")
 
 
 # --------------------------------------------------------------------------- inputs
@@ -383,35 +398,36 @@ def solve_ik(
 
         bar = tqdm(total=T, desc=f"IK ({backend})", unit="frame")
 
-    if backend == "dls":
-        dls = _DLS(kin, limits, damping, posture_weight, iters, tol)
-        if not warm_start:
-            chunk = 256  # bounds the (B, 3P, nv) work arrays
-            for s in range(0, T, chunk):
-                sl = slice(s, min(T, s + chunk))
-                qpos[sl], _, its[sl], conv[sl] = dls.solve(
-                    q_init[sl].copy(), tgt[sl], w[sl], q_ref[sl]
-                )
-                if bar is not None:
-                    bar.update(sl.stop - sl.start)
+    with _one_blas_thread():
+        if backend == "dls":
+            dls = _DLS(kin, limits, damping, posture_weight, iters, tol)
+            if not warm_start:
+                chunk = 256  # bounds the (B, 3P, nv) work arrays
+                for s in range(0, T, chunk):
+                    sl = slice(s, min(T, s + chunk))
+                    qpos[sl], _, its[sl], conv[sl] = dls.solve(
+                        q_init[sl].copy(), tgt[sl], w[sl], q_ref[sl]
+                    )
+                    if bar is not None:
+                        bar.update(sl.stop - sl.start)
+            else:
+                for t in range(T):
+                    q0 = _warm(kin, qpos, q_init, t)[None]
+                    q, _, it, ok = dls.solve(q0, tgt[t : t + 1], w[t : t + 1], q_ref[t : t + 1])
+                    qpos[t], its[t], conv[t] = q[0], it[0], ok[0]
+                    if bar is not None:
+                        bar.update(1)
         else:
+            solve = _mink_solver(kin, damping, posture_weight, iters, tol, joint_limits)
             for t in range(T):
-                q0 = _warm(kin, qpos, q_init, t)
-                q, _, it, ok = dls.solve(q0[None], tgt[t : t + 1], w[t : t + 1], q_ref[t : t + 1])
-                qpos[t], its[t], conv[t] = q[0], it[0], ok[0]
+                q0 = _warm(kin, qpos, q_init, t) if warm_start else q_init[t]
+                if limits is not None:
+                    q0 = limits.project(q0[None])[0]
+                qpos[t], its[t], conv[t] = solve(q0, tgt[t], w[t], q_ref[t])
                 if bar is not None:
                     bar.update(1)
-    else:
-        solve = _mink_solver(kin, damping, posture_weight, iters, tol, joint_limits)
-        for t in range(T):
-            q0 = _warm(kin, qpos, q_init, t) if warm_start else q_init[t]
-            if limits is not None:
-                q0 = limits.project(q0[None])[0]
-            qpos[t], its[t], conv[t] = solve(q0, tgt[t], w[t], q_ref[t])
-            if bar is not None:
-                bar.update(1)
-        if limits is not None:  # mink keeps to limits up to its gain; make it exact
-            qpos = limits.project(qpos)
+            if limits is not None:  # mink keeps to limits up to its gain; make it exact
+                qpos = limits.project(qpos)
     if bar is not None:
         bar.close()
 

@@ -37,7 +37,6 @@ common cases and have constructors; sets concatenate with ``+``.
 from __future__ import annotations
 
 import abc
-import os
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -417,7 +416,7 @@ class MujocoKinematics(Kinematics):
     """:class:`Kinematics` evaluated by MuJoCo itself, frame by frame.
 
     ``mj_kinematics`` (+ ``mj_comPos`` for Jacobians) runs per frame; point positions
-    and Jacobians are then assembled for all frames at once in numpy from ``xpos``,
+    and Jacobians are then assembled for all the frames of a chunk at once in numpy from ``xpos``,
     ``xmat``, ``cdof`` and ``subtree_com`` exactly as ``mj_jac`` does
     (``jacp = v_dof + ω_dof × (p − subtree_com[root])`` over the point body's ancestor
     dofs), which avoids one Python call per point and frame.
@@ -426,19 +425,19 @@ class MujocoKinematics(Kinematics):
     ----------
     model : mujoco.MjModel
     points : PointSet
-    threads : int, optional
-        Worker threads over frame chunks (each with its own ``MjData``; MuJoCo releases
-        the GIL). ``None`` uses ``min(2, os.cpu_count())`` for long trajectories.
+    threads : int
+        Worker threads over frame chunks of at least :attr:`MIN_FRAMES_PER_THREAD`
+        frames (each with its own ``MjData``; MuJoCo and numpy release the GIL). Default
+        1: on the shared 2-core benchmark machine a second thread gained < 10 % (the
+        work is bound by writing the dense Jacobian), see benchmarks/bench_kinematics.py.
     """
 
     #: Below this many frames the thread pool costs more than it saves (measured).
     MIN_FRAMES_PER_THREAD = 64
 
-    def __init__(
-        self, model: mujoco.MjModel, points: PointSet, *, threads: int | None = None
-    ) -> None:
+    def __init__(self, model: mujoco.MjModel, points: PointSet, *, threads: int = 1) -> None:
         super().__init__(model, points)
-        self.threads = max(1, min(2, os.cpu_count() or 1) if threads is None else int(threads))
+        self.threads = max(1, int(threads))
         self._data = [mujoco.MjData(model) for _ in range(self.threads)]
         self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
         # Which dofs move each point's body: the dof chain of mj_jac.
@@ -463,65 +462,71 @@ class MujocoKinematics(Kinematics):
         except Exception:  # interpreter shutdown
             pass
 
-    # One chunk of frames on one MjData. MjData attribute access builds a new numpy
-    # view each time (~1 µs), so the views are taken once per chunk and whole arrays
-    # are copied; gathering the points' bodies happens after the loop, vectorised.
-    def _run(self, d: mujoco.MjData, q: Array, lo: int, hi: int, com: bool, out: dict) -> None:
-        m = self.model
+    # One chunk of frames on one MjData: MuJoCo's pass, then the numpy assembly of
+    # positions (and Jacobians) for the chunk, written into the caller's arrays. Both
+    # release the GIL, so chunks run in parallel. MjData attribute access builds a new
+    # numpy view each time (~1 µs): views are taken once and whole arrays copied.
+    def _chunk(self, d: mujoco.MjData, q: Array, lo: int, hi: int, P_out: Array, J_out) -> None:
+        m, n, nb = self.model, hi - lo, self.model.nbody
+        com = J_out is not None
         qpos, xpos_d, xmat_d, cdof_d, scom_d = d.qpos, d.xpos, d.xmat, d.cdof, d.subtree_com
-        xpos, xmat = out["xpos"], out["xmat"]
-        cdof, scom = out.get("cdof"), out.get("scom")
+        xpos, xmat = np.empty((n, nb, 3)), np.empty((n, nb, 9))
+        cdof = np.empty((n, self.nv, 6)) if com else None
+        scom = np.empty((n, nb, 3)) if com else None
         kin, compos = mujoco.mj_kinematics, mujoco.mj_comPos
-        for t in range(lo, hi):
+        for i, t in enumerate(range(lo, hi)):
             qpos[:] = q[t]
             kin(m, d)
-            xpos[t] = xpos_d
-            xmat[t] = xmat_d
+            xpos[i] = xpos_d
+            xmat[i] = xmat_d
             if com:
                 compos(m, d)
-                cdof[t] = cdof_d
-                scom[t] = scom_d
-
-    def _sweep(self, q: Array, com: bool) -> dict:
-        T, nb = q.shape[0], self.model.nbody
-        out = {"xpos": np.empty((T, nb, 3)), "xmat": np.empty((T, nb, 9))}
-        if com:
-            out["cdof"] = np.empty((T, self.nv, 6))
-            out["scom"] = np.empty((T, nb, 3))
-        n = min(self.threads, max(1, T // self.MIN_FRAMES_PER_THREAD))
-        if n <= 1 or self._pool is None:
-            self._run(self._data[0], q, 0, T, com, out)
-        else:
-            edges = np.linspace(0, T, n + 1).astype(int)
-            futures = [
-                self._pool.submit(self._run, self._data[i], q, edges[i], edges[i + 1], com, out)
-                for i in range(n)
-            ]
-            for f in futures:
-                f.result()
-        return out
-
-    def _points(self, out: dict) -> Array:
+                cdof[i] = cdof_d
+                scom[i] = scom_d
         b = self._bodies
-        R = out["xmat"][:, b].reshape(-1, len(b), 3, 3)
-        return out["xpos"][:, b] + (R @ self.points.local[:, :, None])[..., 0]
-
-    def positions(self, qpos: ArrayLike) -> Array:
-        q, single = _frames(qpos, self.nq, "qpos")
-        p = self._points(self._sweep(q, com=False))
-        return p[0] if single else p
-
-    def jacobians(self, qpos: ArrayLike) -> tuple[Array, Array]:
-        q, single = _frames(qpos, self.nq, "qpos")
-        out = self._sweep(q, com=True)
-        p = self._points(out)
-        o = p - out["scom"][:, self._root]  # (T, P, 3) lever arm from the tree's CoM
-        # jacp = v + ω × o = v − [o]× ω, for all points and dofs as one batched matmul.
+        R = xmat[:, b].reshape(n, len(b), 3, 3)
+        p = xpos[:, b] + (R @ self.points.local[:, :, None])[..., 0]
+        P_out[lo:hi] = p
+        if not com:
+            return
+        o = p - scom[:, self._root]  # (n, P, 3) lever arm from the tree's CoM
+        # jacp = v − [o]× ω for all points and dofs as one batched matmul, then masked
+        # to each point's dof chain. (Gathering only the chain's columns and scattering
+        # measured slower: the cost is writing the dense (T, P, 3, nv) array.)
         S = np.zeros((*o.shape, 3))
         S[..., 0, 1], S[..., 0, 2] = -o[..., 2], o[..., 1]
         S[..., 1, 0], S[..., 1, 2] = o[..., 2], -o[..., 0]
         S[..., 2, 0], S[..., 2, 1] = -o[..., 1], o[..., 0]
-        cdof_t = out["cdof"].transpose(0, 2, 1)[:, None]  # (T, 1, 6, nv)
-        J = cdof_t[:, :, 3:6] - S @ cdof_t[:, :, 0:3]
+        cdof_t = cdof.transpose(0, 2, 1)[:, None]  # (n, 1, 6, nv): [ω; v] at the CoM
+        J = J_out[lo:hi]
+        np.matmul(S, cdof_t[:, :, 0:3], out=J)
+        np.subtract(cdof_t[:, :, 3:6], J, out=J)
         J *= self._mask[None, :, None, :]
+
+    def _dispatch(self, q: Array, P_out: Array, J_out: Array | None) -> None:
+        T = q.shape[0]
+        n = min(self.threads, max(1, T // self.MIN_FRAMES_PER_THREAD))
+        if n <= 1 or self._pool is None:
+            self._chunk(self._data[0], q, 0, T, P_out, J_out)
+            return
+        edges = np.linspace(0, T, n + 1).astype(int)
+        futures = [
+            self._pool.submit(self._chunk, self._data[i], q, edges[i], edges[i + 1], P_out, J_out)
+            for i in range(n)
+        ]
+        for f in futures:
+            f.result()
+
+    def positions(self, qpos: ArrayLike) -> Array:
+        q, single = _frames(qpos, self.nq, "qpos")
+        p = np.empty((q.shape[0], self.n_points, 3))
+        self._dispatch(q, p, None)
+        return p[0] if single else p
+
+    def jacobians(self, qpos: ArrayLike) -> tuple[Array, Array]:
+        q, single = _frames(qpos, self.nq, "qpos")
+        T = q.shape[0]
+        p = np.empty((T, self.n_points, 3))
+        J = np.empty((T, self.n_points, 3, self.nv))
+        self._dispatch(q, p, J)
         return (p[0], J[0]) if single else (p, J)
