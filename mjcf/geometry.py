@@ -17,13 +17,13 @@ Radii:
 - **without a mesh**, ``r = clip(0.15 L, min(0.025 s, 0.4 L), 0.08 s)`` for a bone of
   length ``L`` on a character of scale ``s``, but at least ``sqrt(Σ r²)`` of the bones
   it carries (Leonardo's rule: a trunk is as thick as the limbs it bears together, still
-  at most ``0.08 s``; a joint coincident with its child passes the child's on); a bone
+  at most ``0.08 s``; a joint coincident with its child passes the child's on). A bone
   that points down (steeper than 0.3) and whose capsule would reach below the lowest
   rest point of the limb beyond it when that limb stands on the floor (a fat shin above
-  a flat foot) has its lower cap pulled up along
-  the bone (at most half its length) and then its radius reduced, so the bottom stays
-  half the gap above that point; a leaf body without an end site gets a sphere with the
-  radius of the bone that leads to it (so toe, beak and tail tips exist physically).
+  a flat foot) has its lower cap pulled up along the bone (at most half its length),
+  then its radius reduced, so its bottom stays half the gap above that point. A leaf
+  body without an end site gets a sphere with the radius of the bone that leads to it
+  (so toe, beak and tail tips exist physically).
 
 Bones shorter than ``1e-4 s`` (zero-length bones, coincident joints) get no geometry,
 so nothing degenerate reaches MuJoCo.
