@@ -1,0 +1,42 @@
+"""The demo runs end to end on the bundled data and writes what it says."""
+
+import json
+
+import numpy as np
+import pytest
+
+from act_phys.cli import main
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "d"
+    assert main(["demo", "-o", str(out), "--no-render"]) == 0
+    return out, json.loads((out / "summary.json").read_text())
+
+
+def test_demo_writes_every_output(demo):
+    out, summary = demo
+    assert (out / "fox_walk_tracks.npz").is_file()
+    for key in ("fox_walk", "cmu_01_01_clip"):
+        assert (out / f"{key}_model" / "model.xml").is_file()
+        assert (out / f"{key}_model" / "joint_map.json").is_file()
+        report = json.loads((out / f"{key}_report.json").read_text())
+        assert report["frames"] > 0
+        assert (
+            report["summary"]["penetration_max_mm"]
+            == summary["clips"][key]["check"]["penetration_max_mm"]
+        )
+
+
+def test_demo_scores_are_measured(demo):
+    _, summary = demo
+    fox = summary["clips"]["fox_walk"]
+    assert fox["inspect"]["joints"] == 49
+    # Ground-truth clips: every geometric score is a finite number, and the clean
+    # capture does not violate the joint limits inferred from the asset's own clips.
+    for key in ("fox_walk", "cmu_01_01_clip"):
+        c = summary["clips"][key]["check"]
+        for name in ("foot_skating_mm", "penetration_max_mm", "jerk"):
+            assert np.isfinite(c[name]), (key, name)
+    assert fox["check"]["joint_limit_max_deg"] == pytest.approx(0.0, abs=1e-9)
