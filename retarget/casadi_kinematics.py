@@ -57,11 +57,6 @@ __all__ = ["CasadiKinematics", "cache_dir", "model_hash", "points_hash"]
 #: Bumped whenever the generated FK changes, so stale compiled libraries are not reused.
 FK_VERSION = "3"
 
-#: Auto-compile (``compile=None``) when the per-frame SX Jacobian has at least this many
-#: operations: below it the SX virtual machine is already within ~2x of compiled code and
-#: gcc's time is never recovered in a session (measured in benchmarks/bench_kinematics.py).
-AUTO_COMPILE_MIN_OPS = 20_000
-
 _SMALL_ANGLE2 = 1e-6  # θ² below which Rodrigues' coefficients use their Taylor series
 
 
@@ -250,9 +245,13 @@ class CasadiKinematics(Kinematics):
     points : PointSet
     compile : bool or None
         ``True``: evaluate from C code compiled with gcc (built once, cached on disk).
-        ``False``: CasADi's SX virtual machine. ``None`` (default): use a cached library
-        if one exists, else compile only when the per-frame Jacobian has at least
-        :data:`AUTO_COMPILE_MIN_OPS` operations.
+        ``False``: CasADi's SX virtual machine. ``None`` (default): the cached library
+        if one exists, else the SX machine. Compiling is never implicit because it pays
+        only for long workloads: the measured break-even (benchmarks/bench_kinematics.py)
+        is ~75,000 frame evaluations for the fox (49 joints, gcc -O1 85 s) and ~90,000 for
+        the G1 (gcc -O1 10 s), i.e. a 1,000-frame clip through ~80 Jacobian passes, and
+        it does not fall with model size (gcc time grows with the code as fast as the
+        per-frame saving). Once built, a library is reused by every later session.
     threads : int
         Threads for evaluations mapped over frames.
     cflags : tuple of str
@@ -317,7 +316,7 @@ class CasadiKinematics(Kinematics):
         name = f"{model_hash(model)}_{points_hash(points)}_{flags}.so"
         self.library = Path(cache or cache_dir()) / name
         if compile is None:
-            compile = self.library.exists() or self.n_ops >= AUTO_COMPILE_MIN_OPS
+            compile = self.library.exists()
         self.compiled = bool(compile)
         if self.compiled:
             t0 = time.perf_counter()

@@ -178,6 +178,27 @@ class PointSet:
         return cls(np.asarray(ids, np.int64), np.asarray(local, np.float64), tuple(names))
 
     @classmethod
+    def from_body_frames(
+        cls, model: mujoco.MjModel, bodies: Sequence[str | int], length: float = 0.1
+    ) -> PointSet:
+        """Three points per body, origin and ``length`` (m) along its x and y axes.
+
+        Position targets on these points pin the body's orientation as well (the error
+        of the axis points is ``length`` × the rotation error, rad), so orientation
+        terms need no second kind of residual. Returns ``3 B`` points named
+        ``<body>:o``, ``<body>:x``, ``<body>:y``.
+        """
+        if not np.isfinite(length) or length <= 0:
+            raise InputError(f"length must be a positive distance in m, got {length}")
+        ids = [_name_to_id(model, mujoco.mjtObj.mjOBJ_BODY, "body", n) for n in bodies]
+        local = np.tile([[0.0, 0.0, 0.0], [length, 0.0, 0.0], [0.0, length, 0.0]], (len(ids), 1))
+        labels = []
+        for i in ids:
+            name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, i) or f"body{i}"
+            labels += [f"{name}:o", f"{name}:x", f"{name}:y"]
+        return cls(np.repeat(np.asarray(ids, np.int64), 3), local.reshape(-1, 3), tuple(labels))
+
+    @classmethod
     def from_geoms_capsule_ends(cls, model: mujoco.MjModel, geoms: Sequence[str | int]) -> PointSet:
         """The two end points (segment ends, not the caps' tips) of each capsule geom.
 

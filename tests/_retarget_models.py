@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import mujoco
@@ -9,7 +10,8 @@ import numpy as np
 
 from act_phys.rotations import axis_angle_to_quat, quat_normalize
 
-ROBOTS = Path(__file__).resolve().parents[1] / "examples" / "robots"
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+ROBOTS = EXAMPLES / "robots"
 
 _J = mujoco.mjtJoint
 _G = mujoco.mjtGeom
@@ -113,3 +115,19 @@ def random_qpos(model: mujoco.MjModel, T: int, seed: int = 0, scale: float = 1.0
         else:
             q[:, a] = rng.normal(size=T) * scale
     return q
+
+
+@functools.lru_cache(maxsize=1)
+def fox_walk() -> tuple[mujoco.MjModel, np.ndarray]:
+    """The bundled fox built by ``mjcf.build`` with its Walk clip, and that clip's qpos.
+
+    49 skeleton joints: a free root, ball joints and the slides the Walk clip needs.
+    Cached: building takes a few seconds and several test modules use it.
+    """
+    import mjcf
+    from act_phys.io import load_asset
+
+    asset = load_asset(EXAMPLES / "data" / "fox-animations.glb")
+    walk = asset.clip("Walk")
+    built = mjcf.build(asset.skeleton, asset=asset, motions=[walk])
+    return built.model, built.joint_map.to_qpos(walk)

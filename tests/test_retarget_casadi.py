@@ -11,7 +11,7 @@ import casadi as ca
 import mujoco
 import numpy as np
 import pytest
-from _retarget_models import hand_built, random_qpos, robot
+from _retarget_models import fox_walk, hand_built, random_qpos, robot
 from test_retarget_kinematics import all_points, finite_difference_jacobian, mujoco_reference
 
 from retarget.casadi_kinematics import CasadiKinematics, cache_dir, model_hash, points_hash
@@ -162,3 +162,25 @@ def test_derivatives_at_zero_are_finite_in_every_ad_mode():
         val = np.asarray(ca.Function("f", [q, d], [expr])(q0, zero))
         want = J_ref if mode == "jacobian" else J_ref.sum(axis=0)[:, None]
         np.testing.assert_allclose(val, want, atol=1e-10)
+
+
+def test_mjcf_built_fox_matches_mujoco():
+    m, walk = fox_walk()
+    assert (
+        m.njnt
+        == 1
+        + (m.jnt_type == mujoco.mjtJoint.mjJNT_BALL).sum()
+        + (m.jnt_type == mujoco.mjtJoint.mjJNT_SLIDE).sum()
+    )
+    pts = all_points(m)
+    q = np.concatenate([walk[::6], random_qpos(m, 3, seed=5, scale=0.5)])
+    ref = mujoco_reference(m, q)
+    ck = CasadiKinematics(m, pts, compile=False)
+    mk = MujocoKinematics(m, pts)
+    np.testing.assert_allclose(ck.positions(q), ref, atol=1e-9, rtol=0)
+    np.testing.assert_allclose(mk.positions(q), ref, atol=1e-9, rtol=0)
+    _, Jc = ck.jacobians(q[:2])
+    _, Jm = mk.jacobians(q[:2])
+    np.testing.assert_allclose(Jc, Jm, atol=1e-10, rtol=0)
+    fd = finite_difference_jacobian(m, pts, q[0])
+    np.testing.assert_allclose(Jc[0], fd, atol=1e-6 * max(1.0, np.abs(fd).max()), rtol=0)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
-from _retarget_models import hand_built, random_qpos, robot
+from _retarget_models import fox_walk, hand_built, random_qpos, robot
 from test_retarget_kinematics import all_points
 
 from act_phys.errors import InputError
@@ -151,3 +151,15 @@ def test_mink_backend_agrees():
     assert res.backend == "mink"
     assert np.max(res.error) < 1e-6
     assert within_limits(m, res.qpos) <= 1e-12
+
+
+def test_recovers_the_fox_walk():
+    m, walk = fox_walk()
+    pts = PointSet.from_bodies(m, list(range(1, m.nbody)))
+    q_true = walk[:6]
+    targets = MujocoKinematics(m, pts).positions(q_true)
+    init = m.qpos0.copy()
+    init[:7] = q_true[0, :7]
+    res = solve_ik(m, targets, pts, qpos_init=init, iters=100)
+    assert np.max(res.error) < 1e-6
+    assert within_limits(m, res.qpos) <= 0.0

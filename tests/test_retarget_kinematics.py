@@ -230,3 +230,22 @@ def test_world_points_have_zero_jacobian():
     p, J = k.jacobians(random_qpos(m, 2))
     np.testing.assert_array_equal(p, [[[0.3, 0.2, 0.1]]] * 2)
     np.testing.assert_array_equal(J, 0.0)
+
+
+def test_body_frames_pin_orientation():
+    m = hand_built()
+    frames = PointSet.from_body_frames(m, ["b", "d"], length=0.2)
+    assert frames.names == ("b:o", "b:x", "b:y", "d:o", "d:x", "d:y")
+    q = random_qpos(m, 3, seed=12)
+    p = MujocoKinematics(m, frames).positions(q)
+    d = mujoco.MjData(m)
+    for t in range(3):
+        d.qpos[:] = q[t]
+        mujoco.mj_kinematics(m, d)
+        for k, body in enumerate(["b", "d"]):
+            R = d.xmat[m.body(body).id].reshape(3, 3)
+            np.testing.assert_allclose(p[t, 3 * k], d.xpos[m.body(body).id], atol=1e-12)
+            np.testing.assert_allclose((p[t, 3 * k + 1] - p[t, 3 * k]) / 0.2, R[:, 0], atol=1e-12)
+            np.testing.assert_allclose((p[t, 3 * k + 2] - p[t, 3 * k]) / 0.2, R[:, 1], atol=1e-12)
+    with pytest.raises(InputError, match="positive"):
+        PointSet.from_body_frames(m, ["b"], length=0.0)
