@@ -10,7 +10,8 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from collections.abc import Callable
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -50,119 +51,120 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 class _Steps:
+    """Prints a banner per step and records how long each took."""
+
     def __init__(self) -> None:
         self.log: list[dict[str, Any]] = []
 
-    def __call__(self, title: str, fn: Callable[[], Any]) -> Any:
+    @contextmanager
+    def __call__(self, title: str) -> Iterator[None]:
         print(f"\n== {title}")
         t0 = time.perf_counter()
-        out = fn()
+        yield
         dt = time.perf_counter() - t0
         print(f"   ({dt:.1f} s)")
         self.log.append({"step": title, "seconds": round(dt, 2)})
-        return out
+
+
+def _demo_clip(
+    out: Path,
+    path: Path,
+    clip: str | None,
+    frames: slice,
+    step: _Steps,
+    render: bool,
+    size: tuple[int, int],
+) -> dict[str, Any]:
+    import act_phys
+    import mjcf
+    from act_phys.checks import check
+    from act_phys.cli.inspect import inspect_file
+    from act_phys.synthetic_tracks import save_synthetic, synthesize_tracks
+    from mjcf.options import BuildOptions
+
+    key = f"{path.stem.replace('-animations', '')}_{(clip or 'clip').lower()}"
+    res: dict[str, Any] = {"key": key}
+
+    with step(f"{key}: inspect {path.name}"):
+        info = inspect_file(path, clip)
+        print(
+            f"   {info['format']}, {info['joints']} joints, {info['frames']} frames at "
+            f"{info['fps']:g} fps, rest height {info['height_m']:.2f} m, units {info['unit']}"
+        )
+    res["inspect"] = {k: info[k] for k in ("format", "joints", "frames", "fps", "height_m")}
+
+    asset = act_phys.load_asset(path) if path.suffix == ".glb" else None
+    motion = asset.clip(clip) if asset is not None else act_phys.load(path)
+    motion = motion[frames]
+    if motion.fps > 30.5:
+        motion = motion.resample(30.0)
+
+    if asset is not None:
+        with step(f"{key}: synthetic 3D tracks (ACT protocol)"):
+            syn = synthesize_tracks(asset, motion, n=256, noise_mm=5.0, distractors=16, seed=0)
+            p = save_synthetic(out / f"{key}_tracks.npz", syn, meta={"clip": motion.name})
+            print(
+                f"   {syn.tracks.num_tracks} tracks (16 distractors), 5 mm noise, mean "
+                f"visibility {syn.tracks.mean_visibility():.2f} -> {p.name}"
+            )
+
+    with step(f"{key}: MuJoCo body (mjcf.build)"):
+        refs = tuple(asset.clips.values()) if asset is not None else (motion,)
+        opts = BuildOptions() if asset is not None else BuildOptions(limits="none")
+        built = mjcf.build(motion.skeleton, asset, refs, opts)
+        folder = mjcf.write_model_folder(built, out / f"{key}_model")
+        mdl = built.model
+        print(
+            f"   {mdl.nbody - 1} bodies, {mdl.ngeom} geoms, nq={mdl.nq}, "
+            f"{built.info.get('total_mass_kg', float('nan')):.1f} kg -> {folder.name}/"
+        )
+    qpos = built.joint_map.to_qpos(motion)
+
+    if render:
+        with step(f"{key}: render a contact sheet"):
+            from act_phys.render import contact_sheet, render_frames, sheet_indices, write_png
+
+            idx = sheet_indices(len(qpos), 6)
+            imgs = render_frames(
+                mdl, qpos, width=size[0], height=size[1], frames=idx, fps=motion.fps
+            )
+            sheet = contact_sheet(imgs, 3, labels=[f"frame {i}" for i in idx])
+            p = write_png(sheet, out / f"{key}_sheet.png")
+            print(f"   6 frames, contact bodies in orange -> {p.name}")
+
+    with step(f"{key}: physical plausibility checks"):
+        report = check(mdl, qpos, motion.fps, floor="auto")
+        report.to_json(out / f"{key}_report.json")
+        print("   " + report.table().replace("\n", "\n   "))
+    res["check"] = {k: report.summary.get(k) for k in _HEADLINE}
+    return res
+
+
+#: Summary metrics the demo keeps per clip.
+_HEADLINE = (
+    "foot_skating_mm",
+    "penetration_max_mm",
+    "floating_mm",
+    "self_penetration_max_mm",
+    "joint_limit_max_deg",
+    "residual_force_ratio_mean",
+    "jerk",
+)
 
 
 def run_demo(
     out: Path, *, width: int = 480, height: int = 360, render: bool = True
 ) -> dict[str, Any]:
     """Run the demo into folder ``out``; returns a summary dict (also ``summary.json``)."""
-    import act_phys
-    import mjcf
     from act_phys._atomic import atomic_path
-    from act_phys.checks import check
-    from act_phys.cli.inspect import inspect_file
-    from act_phys.synthetic_tracks import save_synthetic, synthesize_tracks
-    from mjcf.options import BuildOptions
 
     data = data_dir()
     out.mkdir(parents=True, exist_ok=True)
     step = _Steps()
     summary: dict[str, Any] = {"output": str(out), "clips": {}}
-
     for file_name, clip, frames in DEMO_CLIPS:
-        path = data / file_name
-        stem = path.stem.replace("-animations", "")
-        key = f"{stem}_{(clip or 'clip').lower()}"
-        res: dict[str, Any] = {}
-        summary["clips"][key] = res
-
-        info = step(f"{key}: inspect {file_name}", lambda p=path, c=clip: inspect_file(p, c))
-        print(
-            f"   {info['format']}, {info['joints']} joints, {info['frames']} frames at "
-            f"{info['fps']:g} fps, rest height {info['height_m']:.2f} m, units {info['unit']}"
-        )
-        res["inspect"] = {k: info[k] for k in ("format", "joints", "frames", "fps", "height_m")}
-
-        asset = act_phys.load_asset(path) if path.suffix == ".glb" else None
-        motion = asset.clip(clip) if asset is not None else act_phys.load(path)
-        motion = motion[frames]
-        if motion.fps > 30.5:
-            motion = motion.resample(30.0)
-
-        if asset is not None:
-
-            def tracks_step(a=asset, m=motion, k=key) -> Any:
-                syn = synthesize_tracks(a, m, n=256, noise_mm=5.0, distractors=16, seed=0)
-                p = save_synthetic(out / f"{k}_tracks.npz", syn, meta={"clip": m.name})
-                print(
-                    f"   {syn.tracks.num_tracks} tracks (16 distractors), 5 mm noise, mean "
-                    f"visibility {syn.tracks.mean_visibility():.2f} -> {p.name}"
-                )
-                return syn
-
-            step(f"{key}: synthetic 3D tracks (ACT protocol)", tracks_step)
-
-        def build_step(a=asset, m=motion, k=key) -> Any:
-            refs = tuple(a.clips.values()) if a is not None else (m,)
-            opts = BuildOptions() if a is not None else BuildOptions(limits="none")
-            built = mjcf.build(m.skeleton, a, refs, opts)
-            folder = mjcf.write_model_folder(built, out / f"{k}_model")
-            mdl = built.model
-            print(
-                f"   {mdl.nbody - 1} bodies, {mdl.ngeom} geoms, nq={mdl.nq}, "
-                f"{built.info.get('total_mass_kg', float('nan')):.1f} kg -> {folder.name}/"
-            )
-            return built
-
-        built = step(f"{key}: MuJoCo body (mjcf.build)", build_step)
-        qpos = built.joint_map.to_qpos(motion)
-
-        if render:
-
-            def render_step(k=key) -> None:
-                from act_phys.render import contact_sheet, render_frames, sheet_indices, write_png
-
-                idx = sheet_indices(len(qpos), 6)
-                imgs = render_frames(
-                    built.model, qpos, width=width, height=height, frames=idx, fps=motion.fps
-                )
-                sheet = contact_sheet(imgs, 3, labels=[f"frame {i}" for i in idx])
-                p = write_png(sheet, out / f"{k}_sheet.png")
-                print(f"   6 frames, contact bodies in orange -> {p.name}")
-
-            step(f"{key}: render a contact sheet", render_step)
-
-        def check_step(k=key) -> Any:
-            report = check(built.model, qpos, motion.fps, floor="auto")
-            report.to_json(out / f"{k}_report.json")
-            print("   " + report.table().replace("\n", "\n   "))
-            return report
-
-        report = step(f"{key}: physical plausibility checks", check_step)
-        res["check"] = {
-            k: report.summary.get(k)
-            for k in (
-                "foot_skating_mm",
-                "penetration_max_mm",
-                "floating_mm",
-                "self_penetration_max_mm",
-                "joint_limit_max_deg",
-                "residual_force_ratio_mean",
-                "jerk",
-            )
-        }
-
+        res = _demo_clip(out, data / file_name, clip, frames, step, render, (width, height))
+        summary["clips"][res.pop("key")] = res
     summary["steps"] = step.log
     with atomic_path(out / "summary.json") as tmp:
         tmp.write_text(json.dumps(summary, indent=2, default=float))
