@@ -335,6 +335,10 @@ def build(
     name = sk.source.path.rsplit("/", 1)[-1].rsplit(".", 1)[0] if sk.source.path else ""
     spec.modelname = name or "act_phys_character"
     spec.compiler.degree = False
+    # Only a point-sized skeleton (scale at its 1 mm floor) comes near MuJoCo's minimum
+    # body mass and inertia; these bounds keep it compilable and touch nothing else.
+    spec.compiler.boundmass = 1e-9
+    spec.compiler.boundinertia = 1e-12
     # Position servos and contacts on light distal bodies are stiff: MuJoCo's
     # recommended implicit-in-velocity integrator keeps them stable where Euler is not.
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST

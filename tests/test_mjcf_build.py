@@ -88,6 +88,18 @@ def test_degenerate_bones_get_no_geometry_and_a_placeholder_inertia() -> None:
         assert model.body(name).geomnum[0] == 0
 
 
+def test_point_sized_skeletons_compile() -> None:
+    """A single joint, and a chain whose joints all coincide, still make a model."""
+    one = Skeleton(("only",), np.array([-1]), np.zeros((1, 3)))
+    b = mjcf.build(one)
+    assert b.model.nbody == 2 and b.model.nq == 7
+    same = Skeleton(("a", "b", "c"), np.array([-1, 0, 1]), np.zeros((3, 3)))
+    b = mjcf.build(same, motions=[Motion.rest(same, 4)])
+    assert b.info["massless_bodies"] == ["a", "b"]
+    assert b.model.ngeom == 2  # the floor and the leaf's sphere
+    assert self_contacts(b.model) == []
+
+
 def test_total_mass_override_and_density() -> None:
     sk = synthetic.biped()
     light = mjcf.build(sk, options=BuildOptions(density=500.0))
@@ -299,10 +311,10 @@ def test_model_mujoco_refuses_names_the_joint(biped_built: mjcf.Built) -> None:
         builder._compile(spec, "test")
     assert info.value.joint == "LeftLeg"
     spec = biped_built.spec.copy()
-    body = spec.body("Spine")
-    for g in list(body.geoms):
-        spec.delete(g)
-    with pytest.raises(ModelBuildError) as info:
+    joint = spec.joint("Spine")
+    joint.range = [0.2, 0.5]  # a ball joint's range must start at 0
+    joint.limited = mujoco.mjtLimited.mjLIMITED_TRUE
+    with pytest.raises(ModelBuildError, match="ball") as info:
         builder._compile(spec, "test")
     assert info.value.joint == "Spine"
 

@@ -1,5 +1,5 @@
 <mujoco model="act_phys_character">
-  <compiler angle="radian"/>
+  <compiler angle="radian" boundmass="1e-09" boundinertia="1e-12"/>
 
   <option integrator="implicitfast"/>
 
