@@ -318,6 +318,10 @@ class Kinematics(abc.ABC):
     model, points, nq, nv, n_points, layout (:class:`JointLayout`)
     """
 
+    #: ``integrate``/``difference`` call MuJoCo per frame below this many frames (a
+    #: Python call costs less than numpy's setup) and run vectorised numpy from it on.
+    VECTORISE_FROM = 16
+
     def __init__(self, model: mujoco.MjModel, points: PointSet) -> None:
         if not isinstance(model, mujoco.MjModel):
             raise InputError(f"model must be a mujoco.MjModel, got {type(model).__name__}")
@@ -382,6 +386,11 @@ class Kinematics(abc.ABC):
             if d.shape[0] != 1:
                 raise InputError(f"qpos has {q.shape[0]} frames but delta has {d.shape[0]}")
             d = np.broadcast_to(d, (q.shape[0], self.nv))
+        if q.shape[0] < self.VECTORISE_FROM:
+            out = q.copy()
+            for t in range(q.shape[0]):
+                mujoco.mj_integratePos(self.model, out[t], d[t], 1.0)
+            return out[0] if single and dsingle else out
         L = self.layout
         out = q.copy()
         out[:, L.scalar_q] += d[:, L.scalar_v]
@@ -414,8 +423,12 @@ class Kinematics(abc.ABC):
             if min(a.shape[0], b.shape[0]) != 1:
                 raise InputError(f"qpos_a has {a.shape[0]} frames but qpos_b has {b.shape[0]}")
             a, b = np.broadcast_arrays(a, b)
-        L = self.layout
         out = np.zeros((a.shape[0], self.nv))
+        if a.shape[0] < self.VECTORISE_FROM:
+            for t in range(a.shape[0]):
+                mujoco.mj_differentiatePos(self.model, out[t], 1.0, a[t], b[t])
+            return out[0] if sa and sb else out
+        L = self.layout
         out[:, L.scalar_v] = b[:, L.scalar_q] - a[:, L.scalar_q]
         out[:, L.trans_v] = b[:, L.trans_q] - a[:, L.trans_q]
         if len(L.quat_q):

@@ -102,8 +102,10 @@ def test_pointset_rejects_bad_input():
 # --------------------------------------------------------------------------- integrate
 
 
-def test_integrate_and_difference_match_mujoco(case):
+@pytest.mark.parametrize("frames", [3, 40])  # MuJoCo per frame / vectorised numpy
+def test_integrate_and_difference_match_mujoco(case, frames):
     m, points, q = case
+    q = random_qpos(m, frames, seed=frames)
     k = MujocoKinematics(m, points)
     rng = np.random.default_rng(1)
     delta = rng.normal(size=(len(q), m.nv)) * 1.3
@@ -127,12 +129,13 @@ def test_integrate_and_difference_match_mujoco(case):
 def test_integrate_normalises_quaternions_like_mujoco():
     m = hand_built()
     k = MujocoKinematics(m, PointSet.from_bodies(m, ["d"]))
-    q = random_qpos(m, 3, seed=5)
+    q = random_qpos(m, 20, seed=5)  # enough frames for the vectorised path
     q[:, 3:7] *= 2.5  # free joint's quaternion, not unit
     q[:, 7:11] *= 0.3  # a_ball
-    delta = np.random.default_rng(2).normal(size=(3, m.nv))
+    delta = np.random.default_rng(2).normal(size=(20, m.nv))
     out = k.integrate(q, delta)
-    for t in range(3):
+    assert len(q) >= k.VECTORISE_FROM
+    for t in range(20):
         ref = q[t].copy()
         mujoco.mj_integratePos(m, ref, delta[t], 1.0)
         np.testing.assert_allclose(out[t], ref, atol=1e-12)
@@ -141,10 +144,11 @@ def test_integrate_normalises_quaternions_like_mujoco():
 def test_difference_takes_the_short_way():
     m = hand_built()
     k = MujocoKinematics(m, PointSet.from_bodies(m, ["a"]))
-    q = random_qpos(m, 1, seed=1)[0]
+    q = random_qpos(m, 20, seed=1)
     q2 = q.copy()
-    q2[7:11] *= -1.0  # same rotation, other sign
+    q2[:, 7:11] *= -1.0  # same rotation, other sign
     np.testing.assert_allclose(k.difference(q, q2), 0.0, atol=1e-12)
+    np.testing.assert_allclose(k.difference(q[0], q2[0]), 0.0, atol=1e-12)
 
 
 def test_integrate_rejects_bad_shapes():
