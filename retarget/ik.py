@@ -39,7 +39,7 @@ from retarget.kinematics import Array, Kinematics, MujocoKinematics, PointSet
 __all__ = ["IKResult", "JointLimitProjector", "solve_ik"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class IKResult:
     """What :func:`solve_ik` returns.
 

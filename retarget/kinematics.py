@@ -72,7 +72,7 @@ def _name_to_id(model: mujoco.MjModel, obj: mujoco.mjtObj, kind: str, name: str 
     return i
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # arrays: identity equality, hashable
 class PointSet:
     """Body-fixed points: point ``k`` sits at ``local[k]`` in the frame of body ``bodies[k]``.
 
@@ -124,6 +124,13 @@ class PointSet:
         if not isinstance(other, PointSet):
             return NotImplemented
         return PointSet.concatenate([self, other])
+
+    def select(self, indices: Sequence[int] | NDArray[np.integer]) -> PointSet:
+        """The points ``indices`` (in that order) as a new set."""
+        idx = np.asarray(indices, dtype=np.int64).reshape(-1)
+        if len(idx) and (idx.min() < -len(self) or idx.max() >= len(self)):
+            raise InputError(f"point indices must be in [0, {len(self)}), got {idx.tolist()}")
+        return PointSet(self.bodies[idx], self.local[idx], tuple(self.names[i] for i in idx))
 
     @staticmethod
     def concatenate(sets: Iterable[PointSet]) -> PointSet:
@@ -228,7 +235,7 @@ class PointSet:
 # --------------------------------------------------------------------------- joints
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class JointLayout:
     """Where each joint type lives in ``qpos`` and in the tangent vector, as index arrays.
 

@@ -184,3 +184,14 @@ def test_mjcf_built_fox_matches_mujoco():
     np.testing.assert_allclose(Jc, Jm, atol=1e-10, rtol=0)
     fd = finite_difference_jacobian(m, pts, q[0])
     np.testing.assert_allclose(Jc[0], fd, atol=1e-6 * max(1.0, np.abs(fd).max()), rtol=0)
+
+
+def test_world_fixed_points_and_single_point_sets():
+    m = hand_built()
+    pts = PointSet([0, m.body("f").id], [[0.3, 0.2, 0.1], [0.0, 0.0, 0.0]])
+    ck = CasadiKinematics(m, pts, compile=False)
+    q = random_qpos(m, 3, seed=13)
+    p, J = ck.jacobians(q)
+    np.testing.assert_array_equal(p[:, 0], [[0.3, 0.2, 0.1]] * 3)
+    np.testing.assert_array_equal(J[:, 0], 0.0)
+    np.testing.assert_allclose(p, MujocoKinematics(m, pts).positions(q), atol=1e-12)

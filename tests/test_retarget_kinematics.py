@@ -73,6 +73,12 @@ def test_pointset_constructors_and_concatenation():
     p = PointSet.from_body_points(m, ["b"], [[0.1, 0.2, 0.3]], names=["x"])
     assert p.names == ("x",) and p.local.tolist() == [[0.1, 0.2, 0.3]]
     assert len(PointSet.concatenate([])) == 0
+    sub = both.select([4, 0])
+    assert sub.names == (both.names[4], "a_s")
+    np.testing.assert_array_equal(sub.local, both.local[[4, 0]])
+    with pytest.raises(InputError, match="indices"):
+        both.select([6])
+    assert len({s, b}) == 2  # hashable
     with pytest.raises(ValueError):
         s.local[0, 0] = 1.0  # frozen arrays
 
