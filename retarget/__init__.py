@@ -7,6 +7,7 @@ The tangent-space convention every piece shares is documented in
 from retarget.casadi_kinematics import CasadiKinematics
 from retarget.ik import IKResult, JointLimitProjector, solve_ik
 from retarget.kinematics import JointLayout, Kinematics, MujocoKinematics, PointSet
+from retarget.simulate import Rollout, SimulateOptions, simulate
 
 __all__ = [
     "CasadiKinematics",
@@ -16,5 +17,8 @@ __all__ = [
     "Kinematics",
     "MujocoKinematics",
     "PointSet",
+    "Rollout",
+    "SimulateOptions",
+    "simulate",
     "solve_ik",
 ]

@@ -12,20 +12,28 @@ Reference
     difference × fps (one-sided at the ends).
 
 Control (``SimulateOptions.control``)
-    ``"pd"``: generalised forces on every hinge, slide and ball dof through
-    ``qfrc_applied``: ``τ = kp·e + kd·(q̇_ref − q̇) + τ_ff``, with ``e`` the tangent-space
-    error ``mj_differentiatePos(q, q_ref)``, gains and torque budgets from
-    :mod:`retarget.gains` (the mass each joint moves), clipped to the budget. The damping
-    part ``−kd·q̇`` is moved into the model's joint damping so that the ``implicitfast``
-    integrator treats it implicitly (stable at any gain for the damping; only
-    ``kd·q̇_ref`` is applied explicitly).
+    ``"pd"``: a generalised force on every hinge, slide and ball dof through
+    ``qfrc_applied``, ``τ = kp·e + kd·(q̇_ref − q̇) + τ_ff`` with ``e`` the tangent-space
+    error ``mj_differentiatePos(q, q_ref)`` and the gains and torque budgets of
+    :mod:`retarget.gains` (the mass each joint moves), clipped to the budget. With the
+    (default) ``implicitfast`` integrator it is a *stable PD* (Tan, Liu & Turk 2011): the
+    spring acts on the position one step ahead and the damping ``kd + h·kp`` is moved
+    into the model's joint damping, which MuJoCo integrates implicitly; with Euler it is
+    explicit (measured: the support-chain gains then make G1 and Go1 fall at 2 ms).
     ``"actuators"``: the model's own actuators (joint transmissions). A servo (affine
     bias with stiffness, e.g. ``<position>``) gets the control that makes its force
-    ``τ_ff + kp (L_ref − L) + kv (L̇_ref − L̇)`` with its own kp, kv: ``ctrl = L_ref +
-    (kv L̇_ref + f_ff − b0) / kp`` (= the reference joint position without feed-forward and
-    velocity); a motor (no bias) gets the PD force of the mass rule in ``ctrl``. Controls
-    are clipped to ``ctrlrange``; MuJoCo applies ``forcerange``.
+    ``f_ff + kp (L_ref − L) + kv (L̇_ref − L̇)`` with its own kp, kv: ``ctrl = L_ref +
+    (kv L̇_ref + f_ff − b0) / kp`` (the reference joint position when there is no
+    feed-forward or velocity), clipped to ``ctrlrange``; MuJoCo applies ``forcerange``.
+    A motor (no bias) gets the stable PD of the mass rule on the dofs it drives, its
+    budget (``forcerange``, else ``ctrlrange`` × gain) enforced on its total force.
     ``"auto"``: ``"actuators"`` when the model has any, else ``"pd"``.
+
+Stabilising armature
+    A support-chain servo is tuned for the body it carries, but with its foot in the
+    air it moves only its light subtree; beyond a ratio of 100 the rollout's model gets
+    joint armature (rotor inertia, no mass) on that dof, see
+    :attr:`SimulateOptions.armature_ratio`.
 
 Inverse-dynamics feed-forward
     ``τ_ff = mj_inverse(q_ref, q̇_ref, q̈_ref)`` on a copy of the model with contacts
@@ -364,6 +372,7 @@ class Rollout:
     residual_force_ratio : (T,) |F| / (M g) of the residual wrench
     residual_torque_ratio : (T,) |τ| / (M g scale)
     wall_time : float, s of simulation (without the checks)
+    fall_reason : "root height", "centre of mass" (both: "root height") or None
     options : dict, the :class:`SimulateOptions` used
     info : dict, the servos' natural frequency (``omega_rad_s``) and damping ratio
         (``zeta``), where the scale and the contact bodies come from, the support-chain
@@ -400,6 +409,7 @@ class Rollout:
     residual_force_ratio: Array
     residual_torque_ratio: Array
     wall_time: float = 0.0
+    fall_reason: str | None = None
     options: dict[str, Any] = field(default_factory=dict)
     info: dict[str, Any] = field(default_factory=dict)
     check_report: Any = None
@@ -486,6 +496,7 @@ class Rollout:
             "mass_kg": self.mass,
             "fell": self.fell,
             "fall_frame": self.fall_frame,
+            "fall_reason": self.fall_reason,
             "fall_time_s": None if self.fall_frame is None else self.fall_frame / self.fps,
             "fall_distance_m": self.fall_distance,
             "joint_error_rad_mean": float(self.joint_error.mean()),
@@ -519,7 +530,7 @@ class Rollout:
         """A human-readable summary."""
         s = self.summary
         fall = (
-            f"FELL at frame {s['fall_frame']} ({s['fall_time_s']:.2f} s)"
+            f"FELL at frame {s['fall_frame']} ({s['fall_time_s']:.2f} s, {s['fall_reason']})"
             if s["fell"]
             else "stayed up"
         )
@@ -586,6 +597,7 @@ class Rollout:
             "contact_bodies": list(self.contact_bodies),
             "fell": self.fell,
             "fall_frame": self.fall_frame,
+            "fall_reason": self.fall_reason,
             "fall_distance": self.fall_distance,
             "scale": self.scale,
             "mass": self.mass,
@@ -1186,6 +1198,9 @@ def simulate(
     cerr = np.linalg.norm(out_com - com_ref, axis=-1) if root is not None else np.zeros(T)
     beyond = np.flatnonzero((herr > fall_distance) | (cerr > fall_distance))
     fall_frame = int(beyond[0]) if len(beyond) else None
+    fall_reason = None
+    if fall_frame is not None:
+        fall_reason = "root height" if herr[fall_frame] > fall_distance else "centre of mass"
 
     if act is None:
         names, eff_budget, eff_src = gains.names, gains.budget, gains.budget_source
@@ -1229,6 +1244,7 @@ def simulate(
         residual_force_ratio=res_f,
         residual_torque_ratio=res_t,
         wall_time=wall,
+        fall_reason=fall_reason,
         options=options.to_dict(),
         info={
             "omega_rad_s": gains.omega,
