@@ -997,90 +997,67 @@ def _geom_ids(model: mujoco.MjModel, b: int) -> list[int]:
     ]
 
 
-def _push_distances(
+def _pair_rows(
     model: mujoco.MjModel,
     data: mujoco.MjData,
-    q0: NDArray[np.float64],
+    q: NDArray[np.float64],
     pairs: Sequence[tuple[int, int]],
-    targets: Sequence[float],
     dofs: NDArray[np.int64],
     distmax: float,
-    *,
-    iters: int = 40,
-    tol: float = 1e-10,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Move ``dofs`` so the signed distance of each geom pair reaches its target (m):
-    damped Gauss-Newton on the distances of ``mj_geomDistance``. The Jacobian of a
-    distance is ``n·(J(p2) - J(p1))`` at its witness points, ``n = (p2 - p1)/dist``
-    (valid on both sides of contact); where the witness segment is degenerate, central
-    differences through ``mj_integratePos``. Returns the qpos and the distances reached."""
+    """Signed distances (P,) of geom pairs at ``q`` and their Jacobian (P, len(dofs)).
+
+    The Jacobian of a distance is ``n·(J(p2) - J(p1))`` at its witness points,
+    ``n = (p2 - p1)/dist`` (valid on both sides of contact); where the witness segment is
+    degenerate, central differences through ``mj_integratePos``.
+    """
     nv = model.nv
-    v = np.zeros(nv)
-    tgt = np.asarray(targets, dtype=np.float64)
     ft = np.zeros(6)
     J1 = np.zeros((3, nv))
     J2 = np.zeros((3, nv))
-
-    def dist(qq: NDArray[np.float64]) -> NDArray[np.float64]:
-        data.qpos[:] = qq
-        mujoco.mj_kinematics(model, data)
-        return np.array(
-            [mujoco.mj_geomDistance(model, data, g1, g2, distmax, None) for g1, g2 in pairs]
-        )
-
-    def jacobian(qq: NDArray[np.float64]) -> NDArray[np.float64]:
-        data.qpos[:] = qq
-        mujoco.mj_kinematics(model, data)
-        mujoco.mj_comPos(model, data)
-        J = np.empty((len(pairs), dofs.size))
-        numeric = []
-        for i, (g1, g2) in enumerate(pairs):
-            d = mujoco.mj_geomDistance(model, data, g1, g2, distmax, ft)
-            seg = ft[3:] - ft[:3]
-            if abs(d) < 1e-9 or abs(float(np.linalg.norm(seg)) - abs(d)) > 1e-9:
-                numeric.append(i)
-                continue
-            n = seg / d
-            mujoco.mj_jac(model, data, J1, None, ft[:3], int(model.geom_bodyid[g1]))
-            mujoco.mj_jac(model, data, J2, None, ft[3:], int(model.geom_bodyid[g2]))
-            J[i] = n @ (J2[:, dofs] - J1[:, dofs])
-        if numeric:
-            eps = 1e-7
-            for k, dof in enumerate(dofs):
-                qp, qm = qq.copy(), qq.copy()
-                v[:] = 0.0
-                v[dof] = eps
-                mujoco.mj_integratePos(model, qp, v, 1.0)
-                v[dof] = -eps
-                mujoco.mj_integratePos(model, qm, v, 1.0)
-                J[numeric, k] = ((dist(qp) - dist(qm)) / (2 * eps))[numeric]
-        return J
-
-    q = q0.copy()
-    d = dist(q)
-    lam = 1e-10
-    for _ in range(iters):
-        r = tgt - d
-        if float(np.max(np.abs(r))) < tol:
-            break
-        J = jacobian(q)
-        JJ = J @ J.T
-        improved = False
-        for _ in range(20):
+    data.qpos[:] = q
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    d = np.empty(len(pairs))
+    J = np.empty((len(pairs), dofs.size))
+    numeric = []
+    for i, (g1, g2) in enumerate(pairs):
+        d[i] = mujoco.mj_geomDistance(model, data, g1, g2, distmax, ft)
+        seg = ft[3:] - ft[:3]
+        if abs(d[i]) < 1e-9 or abs(float(np.linalg.norm(seg)) - abs(d[i])) > 1e-9:
+            numeric.append(i)
+            continue
+        mujoco.mj_jac(model, data, J1, None, ft[:3], int(model.geom_bodyid[g1]))
+        mujoco.mj_jac(model, data, J2, None, ft[3:], int(model.geom_bodyid[g2]))
+        J[i] = (seg / d[i]) @ (J2[:, dofs] - J1[:, dofs])
+    if numeric:
+        v = np.zeros(nv)
+        eps = 1e-7
+        sub = [pairs[i] for i in numeric]
+        for k, dof in enumerate(dofs):
+            qp, qm = q.copy(), q.copy()
             v[:] = 0.0
-            v[dofs] = J.T @ np.linalg.solve(JJ + lam * np.eye(len(pairs)), r)
-            qn = q.copy()
-            mujoco.mj_integratePos(model, qn, v, 1.0)
-            dn = dist(qn)
-            if np.linalg.norm(tgt - dn) < np.linalg.norm(r):
-                q, d = qn, dn
-                lam = max(lam * 0.1, 1e-14)
-                improved = True
-                break
-            lam *= 10.0
-        if not improved:
-            break
-    return q, d
+            v[dof] = eps
+            mujoco.mj_integratePos(model, qp, v, 1.0)
+            v[dof] = -eps
+            mujoco.mj_integratePos(model, qm, v, 1.0)
+            J[numeric, k] = (
+                _distances(model, data, qp, sub, distmax)
+                - _distances(model, data, qm, sub, distmax)
+            ) / (2 * eps)
+    return d, J
+
+
+def _distances(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    q: NDArray[np.float64],
+    pairs: Sequence[tuple[int, int]],
+    distmax: float,
+) -> NDArray[np.float64]:
+    data.qpos[:] = q
+    mujoco.mj_kinematics(model, data)
+    return np.array([mujoco.mj_geomDistance(model, data, a, b, distmax, None) for a, b in pairs])
 
 
 def _collision_copy(model: mujoco.MjModel) -> mujoco.MjModel:
@@ -1116,7 +1093,7 @@ def _overlaps(
 
 #: Other pairs the driven limb touches may overlap at most this share of the main
 #: pair's depth (when they cannot be kept apart), so the labelled pair stays the deepest.
-OTHER_OVERLAP_SHARE = 0.9
+OTHER_OVERLAP_SHARE = 1.0
 
 
 def _drive_into(
@@ -1131,50 +1108,90 @@ def _drive_into(
     moved: set[int],
     distmax: float,
     levels: Sequence[str] = ("apart", "share"),
+    start: NDArray[np.float64] | None = None,
 ) -> tuple[NDArray[np.float64], float, float, list[tuple[int, int]], str]:
-    """Frame ``t``'s pose with the main pair at distance ``goal``.
+    """Frame ``t``'s pose with the main pair at signed distance ``goal`` (m), solved
+    from ``start`` (default the clean pose).
 
-    Other pairs touching the moved limb are kept apart (0.1 mm; or no deeper than in
-    the clean pose) where possible, else at most :data:`OTHER_OVERLAP_SHARE` of the
-    main depth (a hand's capsule ends inside
-    the forearm's, so a hand driven into the chest drags the forearm's end in with
-    it): an active set, each pair that breaks its bound gets a row holding it on the
-    bound. Returns qpos, the main distance reached, the deepest overlap of another
-    pair (m, >= 0), those pairs and the level used ("apart" or "share").
+    Other pairs touching the moved limb must stay apart (no deeper than in the clean
+    pose) where possible ("apart"), else no deeper than :data:`OTHER_OVERLAP_SHARE` of
+    the main depth ("share": a limb's capsule ends inside its neighbour's, so a forearm
+    driven into the chest may drag the upper arm's end in with it). Solved by
+    Levenberg-Marquardt on the residuals ``goal - d_main`` and, for every other pair
+    that breaks its bound, ``bound - d`` (a one-sided penalty, zero once satisfied), the
+    pairs found by ``mj_collision`` on the way. Returns qpos, the main distance
+    reached, the deepest new overlap of another pair (m, >= 0), those pairs and the
+    level used.
     """
     m = s.model
     q0 = s.qpos[t]
     clean = _overlaps(cm, cd, q0, moved)  # overlaps the clean pose already has
     best = None
-    bound = {"apart": 1e-4, "share": OTHER_OVERLAP_SHARE * goal if goal < 0 else 1e-4}
     for level in levels:
-        allowed = bound[level]
-        pairs = [main]
-        targets = [goal]
-        q, d = q0, np.array([np.nan])
-        bad: list[tuple[int, int]] = []
-        for _ in range(5):
-            q, d = _push_distances(m, data, q0, pairs, targets, dofs, distmax)
-            now = _overlaps(cm, cd, q, moved)
-            bad = [
-                g
-                for g, x in now.items()
-                if g != main and x < min(clean.get(g, 0.0), allowed) - 1e-6
-            ]
-            if not bad:
+        # "share": 1 µm shallower than the main pair, so that pair stays the deepest.
+        allowed = 1e-4 if level == "apart" or goal >= 0 else OTHER_OVERLAP_SHARE * goal + 1e-6
+        seen: list[tuple[int, int]] = []
+
+        def residuals(
+            q: NDArray[np.float64],
+            with_jac: bool,
+            seen: list[tuple[int, int]] = seen,
+            allowed: float = allowed,
+        ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+            for g in _overlaps(cm, cd, q, moved):
+                if g != main and g not in seen:
+                    seen.append(g)
+            pairs = [main, *seen]
+            bounds = np.array([np.inf] + [min(clean.get(g, np.inf), allowed) for g in seen])
+            if with_jac:
+                d, J = _pair_rows(m, data, q, pairs, dofs, distmax)
+            else:
+                d, J = _distances(m, data, q, pairs, distmax), None
+            r = np.empty(len(pairs))
+            r[0] = goal - d[0]
+            viol = bounds[1:] - d[1:]
+            active = viol > 0
+            r[1:] = np.where(active, viol, 0.0)
+            if J is not None:
+                J[1:][~active] = 0.0
+            return r, J
+
+        q = (q0 if start is None else start).copy()
+        r, J = residuals(q, True)
+        lam = 1e-10
+        v = np.zeros(m.nv)
+        for _ in range(60):
+            if float(np.max(np.abs(r))) < 1e-10:
                 break
-            for g in bad:
-                if g not in pairs:
-                    pairs.append(g)
-                    targets.append(min(clean.get(g, np.inf), allowed))
-        ok = abs(float(d[0]) - goal) < 1e-7 and not bad
+            assert J is not None
+            JJ = J @ J.T
+            improved = False
+            for _ in range(12):
+                v[:] = 0.0
+                v[dofs] = J.T @ np.linalg.solve(JJ + lam * np.eye(len(r)), r)
+                qn = q.copy()
+                mujoco.mj_integratePos(m, qn, v, 1.0)
+                rn, _ = residuals(qn, False)
+                if float(rn @ rn) < float(r[: len(rn)] @ r[: len(rn)]) or (
+                    len(rn) > len(r) and float(rn @ rn) < float(r @ r)
+                ):
+                    q = qn
+                    lam = max(lam * 0.1, 1e-14)
+                    improved = True
+                    break
+                lam *= 10.0
+            r, J = residuals(q, True)
+            if not improved:
+                break
+        d_main = float(_distances(m, data, q, [main], distmax)[0])
         new = {
             g: x
             for g, x in _overlaps(cm, cd, q, moved).items()
             if g != main and x < clean.get(g, 0.0) - 1e-6
         }
         deepest = max((-x for x in new.values()), default=0.0)
-        best = (q, float(d[0]), float(deepest), list(new), level)
+        ok = abs(d_main - goal) < 1e-7 and float(np.max(np.abs(r[1:]), initial=0.0)) < 1e-7
+        best = (q, d_main, float(deepest), list(new), level)
         if ok:
             break
     assert best is not None
@@ -1265,7 +1282,7 @@ def _selfpen(s: _Setup) -> Injected:
     share = OTHER_OVERLAP_SHARE * s.magnitude + 1e-6
     result = None
     tried = []
-    for _, _, _, e, tb, g1, g2 in cands[:8]:
+    for _, _, _, e, tb, g1, g2 in cands[:12]:
         ch = chain(m, e)
         dofs, jn = _chain_dofs(m, ch)
         moved = set(ch) | {x for x in range(m.nbody) if e in _ancestors(m, x)}
@@ -1288,15 +1305,25 @@ def _selfpen(s: _Setup) -> Injected:
         other_max = 0.0
         other_bodies: set[str] = set()
         failed = None
+        vel = np.zeros(m.nv)
+        prev: int | None = None
         for t in active:
             goal = (1.0 - w[t]) * clean_d[t] + w[t] * target
             if goal >= clean_d[t]:
+                prev = None
                 continue  # already at least this deep: leave the frame alone
+            # Warm start: the previous frame's correction of the limb, on this frame.
+            start = None
+            if prev is not None:
+                mujoco.mj_differentiatePos(m, vel, 1.0, s.qpos[prev], q[prev])
+                start = s.qpos[t].copy()
+                mujoco.mj_integratePos(m, start, vel, 1.0)
             q[t], reached[t], other, opairs, _ = _drive_into(
-                s, data, cm, cd, int(t), main, goal, dofs, moved, distmax, levels
+                s, data, cm, cd, int(t), main, goal, dofs, moved, distmax, levels, start
             )
+            prev = int(t)
             if abs(reached[t] - goal) > 1e-7 or other > share:
-                failed = (m.body(e).name, m.body(tb).name, int(t), round(reached[t], 6))
+                failed = (m.body(e).name, m.body(tb).name, int(t), round(float(reached[t]), 6))
                 break
             other_max = max(other_max, other)
             for g in opairs:
@@ -1437,7 +1464,12 @@ def inject(
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
         raise InputError(f"seed must be an int, got {seed!r}")
     opt = options if options is not None else CheckOptions()
-    ctx = CheckContext(model, qpos, fps, scale=scale or 0.0, floor_height=float(floor))
+    try:
+        # A private copy: CheckContext freezes the array it is given.
+        q_in = np.array(qpos, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError("qpos must be a (T, nq) array of numbers") from None
+    ctx = CheckContext(model, q_in, fps, scale=scale or 0.0, floor_height=float(floor))
     if scale is None:
         scale = model_scale(model)
     elif not (math.isfinite(scale) and scale > 0):

@@ -337,7 +337,7 @@ def test_selfpen_depth_exact_against_mj_collision(biped) -> None:
     w = envelope(T, 10, 30, 3)
     np.testing.assert_allclose(lab.series[w == 1.0], 0.02, atol=1e-9)
     # Independent: MuJoCo's collision pass on the corrupted poses finds the pair at
-    # that depth, and no other pair deeper.
+    # that depth, and no other pair as deep.
     hand, torso = _geom(m, lab.bodies[0]), _geom(m, "torso")
     d = mujoco.MjData(m)
     for t in np.flatnonzero(lab.mask):
@@ -352,7 +352,7 @@ def test_selfpen_depth_exact_against_mj_collision(biped) -> None:
             if _geom(m, "floor") not in (c.geom[0], c.geom[1])
             and {int(c.geom[0]), int(c.geom[1])} != {hand, torso}
         ]
-        assert max(others, default=0.0) <= 0.9 * lab.series[t] + 1e-9
+        assert max(others, default=0.0) < lab.series[t]
     # Only the limb's joints moved.
     moved = np.flatnonzero(np.abs(out.qpos - q).max(axis=0) > 0)
     side = lab.bodies[0][-1]
