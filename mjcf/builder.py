@@ -285,6 +285,9 @@ def build(
     """
     options = options or BuildOptions()
     motions = _check_inputs(skeleton, asset, motions)
+    # The same folding JointMap.to_qpos applies: slides, contacts and limits are
+    # decided on the motions as the model will carry them.
+    motions = [m.fold_translations() for m in motions]
     if options.geometry == "hull" and asset is None:
         raise InputError("hull geometry needs a skinned mesh (an asset); use geometry='capsule'")
     sk = skeleton

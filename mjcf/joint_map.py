@@ -355,6 +355,7 @@ class JointMap:
     def translation_residual(self, motion: Motion) -> float:
         """Largest |local translation − rest offset| over frames on joints *without*
         slide joints, m: what the model cannot represent and ``to_qpos`` drops."""
+        motion = motion.fold_translations()
         if motion.translations is None or motion.num_frames == 0:
             return 0.0
         keep = np.array([not s for s in self.slides], dtype=bool)
@@ -367,11 +368,21 @@ class JointMap:
     def to_qpos(self, motion: Motion) -> NDArray[np.float64]:
         """(T, nq) qpos trajectory of ``motion``.
 
+        The motion is first put through :meth:`Motion.fold_translations`: when the
+        skeleton's root has a single child, that child's translation moves the root
+        (the free joint) instead of sliding the child, so a rig with a static armature
+        root gets a floating base. Every joint's world position is kept except the
+        root's own, which then follows its child rigidly.
+
         Raises :class:`MappingError` if the motion's translations on joints without
         slides differ from the rest offsets by more than ``translation_tol``
         (rebuild the model with ``translations="auto"`` from this motion).
         """
         self._check_motion(motion)
+        # A static root whose single child translates (Mesh2Motion, most Blender rigs)
+        # becomes a moving root: the free joint must carry the body, not slide joints
+        # under a point fixed in the world. Exact for every joint but the root itself.
+        motion = motion.fold_translations()
         sk = self.skeleton
         T, J = motion.num_frames, sk.num_joints
         if self.translation_tol is not None:

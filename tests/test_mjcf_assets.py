@@ -93,8 +93,10 @@ def test_asset_builds_and_matches_fk(sources, name: str, joint_type: str) -> Non
         represented = jm.to_motion(q, m.fps).positions()
         assert np.abs(xpos - represented).max() < 1e-9 * s
         # ... differs from the clip by no more than those dropped translations add up to.
+        # (A folded static root follows its child: compare every other joint.)
+        first = 1 if len(sk.children[0]) == 1 and m.translations is not None else 0
         bound = (sk.depth.max() + 1) * jm.translation_residual(m) + 1e-9 * s
-        assert np.abs(xpos - m.positions()).max() <= bound
+        assert np.abs(xpos - m.positions())[:, first:].max() <= bound
         assert jm.translation_residual(m) <= 1e-4 * s
 
 
@@ -110,17 +112,28 @@ def test_asset_exact_with_all_translations(sources, name: str) -> None:
     for clip in clips.values():
         m = _subsample(clip)
         q = built.joint_map.to_qpos(m)
-        assert np.abs(_xpos(built, q) - m.positions()).max() < 1e-9 * sk.scale
+        # Every joint but a folded static root (see Motion.fold_translations).
+        first = 1 if len(sk.children[0]) == 1 and m.translations is not None else 0
+        err = np.abs(_xpos(built, q)[:, first:] - m.positions()[:, first:]).max()
+        assert err < 1e-9 * sk.scale
 
 
 def test_gltf_rig_root_has_no_fake_bone(sources) -> None:
     """The armature root's bone up to the hips dominates no vertex: no geometry, a
-    placeholder inertia; the hips translate through slide joints."""
+    placeholder inertia; the hips' translation moves the root (the free joint), so
+    the hips need no slide joints and the root follows them rigidly."""
     sk, asset, clips = sources["fox"]
     built = mjcf.build(sk, asset, list(clips.values()))
     assert sk.names[0] in built.info["massless_bodies"]
-    assert sk.names[1] in built.info["slide_joints"]
+    assert sk.names[1] not in built.info["slide_joints"]
     assert built.model.body(sk.names[0]).geomnum[0] == 0
+    q = built.joint_map.to_qpos(clips["Walk"])
+    xpos = _xpos(built, q)
+    d = np.linalg.norm(xpos[:, 1] - xpos[:, 0], axis=1)
+    np.testing.assert_allclose(d, np.linalg.norm(sk.offsets[1]), atol=1e-9 * sk.scale)
+    # The root's free joint carries the walk: it moves as far as the hips do.
+    hips = clips["Walk"].positions()[:, 1]
+    np.testing.assert_allclose(np.ptp(q[:, 0:3], axis=0), np.ptp(hips, axis=0), atol=0.2 * sk.scale)
 
 
 def test_snake_belly_and_quadruped_feet(sources) -> None:
