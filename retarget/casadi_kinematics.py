@@ -247,11 +247,13 @@ class CasadiKinematics(Kinematics):
         ``True``: evaluate from C code compiled with gcc (built once, cached on disk).
         ``False``: CasADi's SX virtual machine. ``None`` (default): the cached library
         if one exists, else the SX machine. Compiling is never implicit because it pays
-        only for long workloads: the measured break-even (benchmarks/bench_kinematics.py)
-        is ~75,000 frame evaluations for the fox (49 joints, gcc -O1 85 s) and ~90,000 for
-        the G1 (gcc -O1 10 s), i.e. a 1,000-frame clip through ~80 Jacobian passes, and
-        it does not fall with model size (gcc time grows with the code as fast as the
-        per-frame saving). Once built, a library is reused by every later session.
+        only for long workloads: measured (benchmarks/bench_kinematics.py, 2 shared
+        cores) the break-even against the SX machine is ~46,000 frame evaluations for
+        the fox (49 joints, gcc -O3 85 s, 139 vs 1,995 µs per frame) and ~90,000-370,000
+        for the G1 (gcc -O1 10 s / -O3 24 s, 27-36 vs 90 µs), i.e. a 1,000-frame clip
+        through 50-400 Jacobian passes; it does not fall with model size (gcc time grows
+        with the code as fast as the per-frame saving). Once built, a library is reused
+        by every later session.
     threads : int
         Threads for evaluations mapped over frames.
     cflags : tuple of str

@@ -18,8 +18,11 @@ pushed outward frozen for the next step (a projected Gauss–Newton active set),
 result respects limits exactly.
 
 ``backend="mink"`` solves the same per-frame problem with mink (a QP per step with the
-limits as inequalities, solved by daqp), for comparison; ``"dls"`` is the default
-(see benchmarks/bench_kinematics.py for speed and accuracy on the same problem).
+limits as inequalities, solved by daqp; ``pip install act-phys[mink]``). ``"dls"`` is
+the default: on the same recovery problems (benchmarks/bench_kinematics.py) it reached
+the same accuracy (< 1e-12 m) 5-8x faster (G1, 98 points: 200 vs 31 frames/s; fox, 137
+points: 58 vs 7 frames/s), in 8-11 steps per frame where mink's first-order steps took
+30-100 and missed 1e-10 on 98 % of the G1 frames with 30 body origins.
 """
 
 from __future__ import annotations
