@@ -9,7 +9,7 @@ Inertia a joint moves
     ``M(q)`` (armature included): the inertia of everything the joint moves (its
     subtree) about the joint's axis with the rest of the body held still; for a slide,
     the subtree's mass. A joint on a *support chain* (the body is an ancestor of, or is,
-    a ground-contact body) also carries the rest of the body when its foot is planted,
+    a ground-contact body, in a free-floating model) also carries the rest of the body when its foot is planted,
     so it uses ``I = max(I_sub, I_rest)`` with ``I_rest`` the inertia of every other
     body about the same axis (for a slide, their mass); other joints use
     ``I = I_sub``. Without this an ankle, sized by the foot alone, would be a hundred
@@ -276,7 +276,11 @@ def joint_gains(
 
     dofs = actuated_dofs(model)
     names = dof_names(model, dofs)
-    support = support_dofs(model, contact_bodies)[dofs]
+    # A fixed-base model never carries itself through ground contact.
+    floating = any(
+        int(model.jnt_type[j]) == int(mujoco.mjtJoint.mjJNT_FREE) for j in range(model.njnt)
+    )
+    support = support_dofs(model, contact_bodies)[dofs] & floating
     limits = dict(torque_limits or {})
     known = {model.joint(j).name for j in range(model.njnt)}
     unknown = sorted(set(limits) - known)

@@ -607,13 +607,17 @@ class Rollout:
             "info": self.info,
         }
 
-    def to_dict(self, *, series: bool = True) -> dict[str, Any]:
+    def to_dict(
+        self, *, series: bool = True, source: Mapping[str, Any] | None = None
+    ) -> dict[str, Any]:
         """JSON-ready: summary, channels (budget, source, peak ratio, saturated share),
-        options, the check report's dict, and (``series``) the per-frame errors."""
+        options, the check report's dict, and (``series``) the per-frame errors;
+        ``source`` says what was simulated (path, clip, model)."""
         from act_phys.report import _clean
 
         d: dict[str, Any] = {
             "schema": ROLLOUT_SCHEMA,
+            "source": dict(source or {}),
             "summary": self.summary,
             "options": self.options,
             "info": self.info,
@@ -650,9 +654,15 @@ class Rollout:
             }
         return _clean(d)
 
-    def to_json(self, path: str | os.PathLike[str] | None = None, *, series: bool = True) -> str:
+    def to_json(
+        self,
+        path: str | os.PathLike[str] | None = None,
+        *,
+        series: bool = True,
+        source: Mapping[str, Any] | None = None,
+    ) -> str:
         """The :meth:`to_dict` as JSON text; written atomically to ``path`` when given."""
-        text = json.dumps(self.to_dict(series=series), indent=1, allow_nan=False)
+        text = json.dumps(self.to_dict(series=series, source=source), indent=1, allow_nan=False)
         if path is not None:
             with atomic_path(path) as tmp:
                 tmp.write_text(text + "\n")
