@@ -9,9 +9,9 @@ Inertia a joint moves
     ``M(q)`` (armature included): the inertia of everything the joint moves (its
     subtree) about the joint's axis with the rest of the body held still; for a slide,
     the subtree's mass. A joint on a *support chain* (the body is an ancestor of, or is,
-    a ground-contact body, in a free-floating model) also carries the rest of the body when its foot is planted,
-    so it uses ``I = max(I_sub, I_rest)`` with ``I_rest`` the inertia of every other
-    body about the same axis (for a slide, their mass); other joints use
+    a ground-contact body, in a free-floating model) also carries the rest of the body
+    when its foot is planted, so it uses ``I = max(I_sub, I_rest)`` with ``I_rest`` the
+    inertia of every other body about the same axis (for a slide, their mass); others use
     ``I = I_sub``. Without this an ankle, sized by the foot alone, would be a hundred
     times too soft to hold the body up. Both are medians over (up to 16 evenly spaced)
     reference frames, so the gains are constant over a rollout.
