@@ -644,10 +644,16 @@ def _robot_parts(m: mujoco.MjModel, q: Array, forward: Array, up: Array, notes: 
                 ),
                 "elbow": (eb, _to_body(d, eb, ec)),
                 "wrist": (last, _to_body(d, last, wc)),
+                "shoulder_world": sc,
             }
         chests = {parts[f"{s}_arm"]["chest"] for s in ("left", "right") if f"{s}_arm" in parts}
         if len(chests) == 1:
-            parts["chest"] = chests.pop()
+            chest = chests.pop()
+            parts["chest"] = chest
+            # The chest point is where the arms attach: midway between the shoulder
+            # centres (a torso body's origin often sits at the waist joint instead).
+            centres = [parts[f"{s}_arm"]["shoulder_world"] for s in ("left", "right")]
+            parts["chest_offset"] = _to_body(d, chest, np.mean(centres, axis=0))
     # Head: a body or site named head that is not the root or chest body.
     for b in range(1, m.nbody):
         if "head" in tokens(_body_name(m, b)):
@@ -841,7 +847,7 @@ def propose_mapping(
     # Upper body (bipeds).
     if not quad:
         if "chest" in sp and "chest" in rp and rp["chest"] != root_b:
-            add(sp["chest"], rp["chest"], np.zeros(3), 0.5, 0.5, "spine")
+            add(sp["chest"], rp["chest"], rp.get("chest_offset", np.zeros(3)), 0.5, 0.5, "spine")
             notes.append(f"chest: {name[sp['chest']]} -> {_body_name(m, rp['chest'])}")
         for side in ("left", "right"):
             sa, ra = sp.get(f"{side}_arm"), rp.get(f"{side}_arm")

@@ -16,10 +16,12 @@ module fits, from the source skeleton's rest pose and the robot's reference pose
    length over ``s`` times the source's, so a robot with short arms gets arm targets
    it can reach, in the source's directions.
 
-Lengths are **path lengths through the trees**: a source segment from point ``a`` to
-point ``b`` measures the bones between them; a robot segment the distances between the
-joint anchors on the body path between them. Both are pose-independent, so a T-posed
-human and a crouching robot compare.
+Lengths are straight distances between mapped points in the **source's rest pose** and
+the **robot's reference pose** — the two poses taken to correspond (the orientation
+calibration of :mod:`retarget.to_robot` assumes the same). A segment between two
+mapped articulations (hip to knee) does not depend on the pose; one that skips an
+articulation (a quadruped's hip to foot with the knee unmapped) measures the leg's
+extension at rest, which is what a standing robot should reproduce.
 
 Targets (:func:`compose_targets`) are built down the *mapped tree*: the root point (the
 one on the robot's floating base) goes to ``s · R p_root``; every other point to its
@@ -53,7 +55,6 @@ __all__ = [
     "geom_lowest_z",
     "mapped_parents",
     "reference_qpos",
-    "robot_chain_length",
     "source_floor",
     "source_point_index",
 ]
@@ -164,54 +165,6 @@ def _kinematics(model: mujoco.MjModel, q: Array) -> mujoco.MjData:
     d.qpos[:] = q
     mujoco.mj_kinematics(model, d)
     return d
-
-
-def robot_chain_length(
-    model: mujoco.MjModel, data: mujoco.MjData, body_a: int, pa: Array, body_b: int, pb: Array
-) -> float:
-    """Path length (m) from world point ``pa`` on ``body_a`` to ``pb`` on ``body_b``.
-
-    The path visits one point per joint crossed on the tree path between the bodies: a
-    ball joint's anchor, or for a hinge the point of its axis nearest the previous path
-    point (a hinge has no centre along its axis, so a hip made of three offset hinges
-    collapses to one articulation instead of zig-zagging between their anchors); slide
-    and free joints add no point. So the length does not depend on the pose.
-    """
-
-    def up(b: int) -> list[int]:
-        out = [b]
-        while b != 0:
-            b = int(model.body_parentid[b])
-            out.append(b)
-        return out
-
-    ua, ub = up(body_a), up(body_b)
-    sb = set(ub)
-    common = next(b for b in ua if b in sb)
-    # Joints crossed: body_a's chain upward (a body's joints sit between it and its
-    # parent), then body_b's chain downward.
-    joints: list[int] = []
-    for b in ua[: ua.index(common)]:
-        joints += list(range(model.body_jntadr[b], model.body_jntadr[b] + model.body_jntnum[b]))[
-            ::-1
-        ]
-    for b in ub[: ub.index(common)][::-1]:
-        joints += list(range(model.body_jntadr[b], model.body_jntadr[b] + model.body_jntnum[b]))
-    jt = mujoco.mjtJoint
-    prev = np.asarray(pa, dtype=np.float64)
-    total = 0.0
-    for j in joints:
-        t = model.jnt_type[j]
-        if t == jt.mjJNT_BALL:
-            p = np.array(data.xanchor[j])
-        elif t == jt.mjJNT_HINGE:
-            a, u = np.array(data.xanchor[j]), np.array(data.xaxis[j])
-            p = a + np.dot(prev - a, u) * u
-        else:
-            continue
-        total += float(np.linalg.norm(p - prev))
-        prev = p
-    return total + float(np.linalg.norm(np.asarray(pb) - prev))
 
 
 # --------------------------------------------------------------------------- source
@@ -418,8 +371,8 @@ class ScaleFit:
     parents : (P,) int
         Mapped parent of every point (−1 for the root).
     source_lengths, robot_lengths : (P,) float
-        Path length from each point's mapped parent (m, source and robot units; 0 for
-        the root).
+        Distance from each point's mapped parent at rest / at the reference pose (m,
+        source and robot units; 0 for the root).
     leg_source, leg_robot : float or None
         Mean leg length (m) used for the uniform scale.
     qpos_ref : (nq,) float
@@ -483,24 +436,19 @@ def fit_scale(
     P = len(pts)
     R_b = d.xmat[pts.bodies].reshape(P, 3, 3)
     robot_ref = d.xpos[pts.bodies] + np.einsum("pij,pj->pi", R_b, pts.local)
-    sparents, spos = _source_tree(skeleton)
+    _, spos = _source_tree(skeleton)
     node = np.array([source_point_index(skeleton, p.source) for p in mapping.points])
     source_rest = spos[node]
 
     root = root_point(mapping, model)
     par = mapped_parents(skeleton, mapping, root)
 
-    # Path lengths of every mapped segment, source and robot.
+    # Length of every mapped segment, source (rest) and robot (reference pose).
     src_len = np.zeros(P)
     rob_len = np.zeros(P)
-    for k in range(P):
-        if par[k] < 0:
-            continue
-        path = _tree_path(sparents, int(node[par[k]]), int(node[k]))
-        src_len[k] = float(np.sum(np.linalg.norm(np.diff(spos[path], axis=0), axis=1)))
-        rob_len[k] = robot_chain_length(
-            model, d, int(pts.bodies[par[k]]), robot_ref[par[k]], int(pts.bodies[k]), robot_ref[k]
-        )
+    has = par >= 0
+    src_len[has] = np.linalg.norm(source_rest[has] - source_rest[par[has]], axis=1)
+    rob_len[has] = np.linalg.norm(robot_ref[has] - robot_ref[par[has]], axis=1)
 
     notes: list[str] = []
     # -- uniform: legs first. A leg is the mapped chain from a foot's first point up to,

@@ -1,0 +1,696 @@
+"""Retarget a skeleton motion onto a robot MJCF: ``to_robot(motion, model, mapping)``.
+
+Pipeline
+--------
+1. **Source.** A :class:`~act_phys.motion.Motion` (or ``(JointMap, qpos[, fps])`` of a
+   model built by ``mjcf.build``), optionally resampled; static-root rigs have their
+   hips' translation folded into the root (:meth:`Motion.fold_translations`). The map's
+   up axis is turned onto the robot's and its floor (``"auto"``: from the feet) moved
+   to z = 0.
+2. **In-place clips** (``in_place="auto"``): a walk cycle authored on a treadmill (the
+   root stays put while the stance feet slide backwards, as in the Mesh2Motion clips)
+   is given the root velocity that makes its stance feet stand still — the median
+   horizontal velocity of the feet while they are down, reversed. Reported in
+   ``info["in_place"]``.
+3. **Contacts from the source**, per mapped foot point: a point is down when it is
+   within ``contact_height_rel`` × source scale of its own lowest level (5th
+   percentile) and slower than ``contact_speed_rel`` × scale per second; gaps and blips
+   shorter than ``min_phase`` seconds are closed or dropped. A foot is in contact when
+   any of its points is.
+4. **Targets**: :func:`retarget.scale.compose_targets` (alignment, leg-first uniform
+   scale, per-limb factors), lifted by one constant so that, in contact frames, foot
+   points sit at the height they have when the robot stands (their height above the
+   foot's sole at the reference pose). With ``foot_lock``, every contact phase of a
+   foot point pins its target: horizontally at the phase's median, vertically at that
+   standing height — the source's contacts become the robot's, without skating.
+   Orientation weights become pairs of virtual points ``±a`` along each body axis
+   (``a`` = the robot's leg length): their errors sum to ``4a²·(1 − cos θ)`` ≈ ``2a²θ²``
+   per pair set, so the weight ``w/(4a²)`` per virtual point costs ``w θ²``, and the
+   pairs cancel each other's pull on the body's position up to ``1.5 w/a²``.
+5. **Solve**: per-frame damped least squares IK (:func:`retarget.ik.solve_ik`, the
+   robot's joint limits exact) initialises; then, with ``solver="optimize"`` (default
+   when :mod:`retarget.optimize` is installed), the trajectory optimiser refines the whole
+   clip: keypoint targets, foot contacts (no sliding, soles on the floor), floor, joint
+   limits, velocity limits, self-collision on the robot's collision geoms, smoothness.
+   ``solver="ik"`` stops after the IK (the per-frame baseline).
+6. **Report**: per-frame keypoint errors; frames whose worst error exceeds
+   ``unreachable_rel`` × the robot's leg length are listed as unreachable (never an
+   exception).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from act_phys.errors import InputError, MappingError
+from act_phys.rotations import matrix_to_quat
+from retarget.ik import solve_ik
+from retarget.kinematics import MujocoKinematics, PointSet
+from retarget.mapping import Mapping, axis_vector
+from retarget.robot_motion import RobotMotion
+from retarget.scale import (
+    ScaleFit,
+    collision_geoms,
+    compose_targets,
+    fit_scale,
+    geom_lowest_z,
+    rest_rotations_world,
+    source_floor,
+    source_point_index,
+    source_rotations_world,
+)
+
+__all__ = [
+    "RetargetOptions",
+    "RetargetProblem",
+    "SourceContacts",
+    "prepare",
+    "source_contacts",
+    "to_robot",
+]
+
+Array = NDArray[np.float64]
+SOLVERS = ("auto", "ik")
+IN_PLACE = ("auto", "keep", "advance")
+
+
+@dataclass(frozen=True)
+class RetargetOptions:
+    """How :func:`to_robot` retargets (see the module docstring for each step).
+
+    Parameters
+    ----------
+    solver : "auto", "optimize" or "ik"
+        "auto" uses the trajectory optimiser when installed, else IK.
+    fps : float, optional
+        Resample the source to this rate first (default: keep its rate).
+    in_place : "auto", "keep" or "advance"
+        Treadmill clips: detect and advance ("auto"), leave, or always advance.
+    contact_height_rel, contact_speed_rel : float
+        Source contact thresholds, × the source scale (m) and × scale per second.
+    min_phase : float
+        Contact phases and gaps shorter than this (s) are dropped / closed.
+    foot_lock : bool
+        Pin foot targets in contact phases (no skating, soles on the floor).
+    posture_weight : float
+        Weight of staying near the reference pose, m² per rad² (resolves redundancy).
+    ik_iters : int
+        Levenberg–Marquardt steps per frame of the IK.
+    velocity_limit : float
+        Joint speed bound (rad/s or m/s) for the optimiser.
+    self_collision : bool
+        Keep the robot's collision geoms apart (optimiser).
+    smoothness_hz : float
+        Cut-off of the optimiser's smoothness term (Hz).
+    unreachable_rel : float
+        A frame is unreachable when its worst keypoint error exceeds this × the robot's
+        leg length.
+    qpos_ref : (nq,) float, optional
+        The robot's standing reference pose (default :func:`retarget.scale.reference_qpos`).
+    progress : bool
+        tqdm progress bars.
+    """
+
+    solver: str = "auto"
+    fps: float | None = None
+    in_place: str = "auto"
+    contact_height_rel: float = 0.06
+    contact_speed_rel: float = 0.5
+    min_phase: float = 0.07
+    foot_lock: bool = True
+    posture_weight: float = 1e-3
+    ik_iters: int = 30
+    velocity_limit: float = 25.0
+    self_collision: bool = True
+    smoothness_hz: float = 6.0
+    unreachable_rel: float = 0.15
+    qpos_ref: tuple[float, ...] | None = None
+    progress: bool = False
+
+    def __post_init__(self) -> None:
+        if self.solver not in SOLVERS:
+            raise InputError(f"solver must be one of {SOLVERS}, got {self.solver!r}")
+        if self.in_place not in IN_PLACE:
+            raise InputError(f"in_place must be one of {IN_PLACE}, got {self.in_place!r}")
+        for name in (
+            "contact_height_rel",
+            "contact_speed_rel",
+            "min_phase",
+            "posture_weight",
+            "velocity_limit",
+            "smoothness_hz",
+            "unreachable_rel",
+        ):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
+                raise InputError(f"RetargetOptions.{name} must be a finite number >= 0, got {v!r}")
+        if self.fps is not None and (not np.isfinite(self.fps) or self.fps <= 0):
+            raise InputError(f"RetargetOptions.fps must be > 0, got {self.fps!r}")
+        if not isinstance(self.ik_iters, int) or self.ik_iters < 1:
+            raise InputError(f"RetargetOptions.ik_iters must be an int >= 1, got {self.ik_iters!r}")
+        if self.qpos_ref is not None:
+            object.__setattr__(self, "qpos_ref", tuple(float(x) for x in self.qpos_ref))
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+# --------------------------------------------------------------------------- source
+
+
+def _as_motion(source: Any) -> Any:
+    from act_phys.motion import Motion
+
+    if isinstance(source, Motion):
+        return source
+    if isinstance(source, tuple) and len(source) in (2, 3):
+        jm, qpos = source[0], source[1]
+        fps = float(source[2]) if len(source) == 3 else 30.0
+        if not hasattr(jm, "to_motion"):
+            raise InputError("a (joint_map, qpos[, fps]) source needs an mjcf.JointMap first")
+        return jm.to_motion(np.asarray(qpos, dtype=np.float64), fps)
+    raise InputError(
+        f"to_robot needs a Motion or a (JointMap, qpos[, fps]) tuple, got {type(source).__name__}"
+    )
+
+
+@dataclass(frozen=True)
+class SourceContacts:
+    """Contacts detected on the source, per mapped foot point and per foot.
+
+    Attributes
+    ----------
+    points : (T, K) bool
+        Per foot point (the map's points on foot bodies), ``point_index`` gives them.
+    point_index : (K,) int
+        Index of each foot point in the map's points.
+    point_foot : (K,) int
+        Which foot each belongs to.
+    feet : (T, F) bool
+        A foot is in contact when any of its points is.
+    """
+
+    points: NDArray[np.bool_]
+    point_index: NDArray[np.int64]
+    point_foot: NDArray[np.int64]
+    feet: NDArray[np.bool_]
+
+
+def _clean_phases(c: NDArray[np.bool_], n: int) -> NDArray[np.bool_]:
+    """Close gaps of at most ``n`` frames, then drop phases of at most ``n`` frames."""
+    if n <= 0 or len(c) < 3:
+        return c
+    out = c.copy()
+    for val in (False, True):  # gaps first (False runs inside contact), then blips
+        i = 0
+        T = len(out)
+        while i < T:
+            if out[i] == val:
+                j = i
+                while j < T and out[j] == val:
+                    j += 1
+                inside = i > 0 and j < T
+                if (j - i) <= n and (inside or val):
+                    out[i:j] = not val
+                i = j
+            else:
+                i += 1
+    return out
+
+
+def source_contacts(
+    positions: Array,
+    fps: float,
+    scale: float,
+    *,
+    height_rel: float = 0.06,
+    speed_rel: float = 0.5,
+    min_phase: float = 0.07,
+) -> NDArray[np.bool_]:
+    """Contact flags ``(T, K)`` of source points ``positions (T, K, 3)`` (Z up, m).
+
+    A point is down when it is within ``height_rel · scale`` of its own 5th-percentile
+    height and moves horizontally slower than ``speed_rel · scale`` per second;
+    phases and gaps of at most ``min_phase`` seconds are dropped and closed.
+    """
+    X = np.asarray(positions, dtype=np.float64)
+    T = X.shape[0]
+    if T == 0:
+        return np.zeros((0, X.shape[1]), dtype=bool)
+    low = np.percentile(X[..., 2], 5.0, axis=0)
+    near = X[..., 2] - low[None] <= height_rel * scale
+    if T > 1:
+        v = np.gradient(X[..., :2], 1.0 / fps, axis=0)
+        slow = np.linalg.norm(v, axis=-1) <= speed_rel * scale
+    else:
+        slow = np.ones_like(near)
+    c = near & slow
+    n = round(min_phase * fps)
+    return np.stack([_clean_phases(c[:, k], n) for k in range(c.shape[1])], axis=1)
+
+
+# --------------------------------------------------------------------------- problem
+
+
+@dataclass
+class RetargetProblem:
+    """Everything :func:`to_robot` derives before solving (exposed for tests, benchmarks
+    and other solvers).
+
+    Attributes
+    ----------
+    model, mapping, fit (:class:`~retarget.scale.ScaleFit`), fps
+    points : PointSet
+        The solved points: the map's points, then the orientation helper points.
+    targets : (T, P', 3) float
+        Robot-world targets of ``points``.
+    weights : (P',) float
+    n_keypoints : int
+        The first ``n_keypoints`` points are the map's.
+    raw_targets : (T, P, 3) float
+        Keypoint targets before foot locking.
+    contacts : SourceContacts
+    foot_bodies : (F,) int
+    standing_height : (P,) float
+        Height of each foot point above its foot's sole at the reference pose (NaN off
+        the feet).
+    qpos_init : (T, nq) float
+        The solver's start (root from the targets, joints at the reference pose).
+    info : dict
+    """
+
+    model: mujoco.MjModel
+    mapping: Mapping
+    fit: ScaleFit
+    fps: float
+    points: PointSet
+    targets: Array
+    weights: Array
+    n_keypoints: int
+    raw_targets: Array
+    contacts: SourceContacts
+    foot_bodies: NDArray[np.int64]
+    standing_height: Array
+    qpos_init: Array
+    info: dict[str, Any]
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.targets.shape[0])
+
+    @property
+    def foot_names(self) -> tuple[str, ...]:
+        return tuple(f.robot for f in self.mapping.feet)
+
+
+def _body_depth_below(model: mujoco.MjModel, body: int, top: int) -> int | None:
+    """Generations from ``top`` down to ``body`` (None if ``body`` is not below ``top``)."""
+    d = 0
+    b = body
+    while b != top:
+        if b == 0:
+            return None
+        b = int(model.body_parentid[b])
+        d += 1
+    return d
+
+
+def _advance(
+    X: Array, root: int, feet_X: Array, fps: float, scale: float, opt: RetargetOptions, info: dict
+) -> Array:
+    """Give a treadmill clip the root velocity that stops its stance feet (see module)."""
+    T = X.shape[0]
+    info["in_place"] = "kept"
+    if opt.in_place == "keep" or T < 3 or feet_X.shape[1] == 0:
+        return X
+    v = np.gradient(feet_X[..., :2], 1.0 / fps, axis=0)  # (T, K, 2)
+    low = np.percentile(feet_X[..., 2], 5.0, axis=0)
+    down = feet_X[..., 2] - low[None] <= opt.contact_height_rel * scale
+    if not np.any(down):
+        return X
+    belt = np.median(v[down], axis=0)  # (2,) stance-foot velocity, m/s
+    root_travel = float(np.linalg.norm(X[-1, root, :2] - X[0, root, :2]))
+    duration = (T - 1) / fps
+    belt_travel = float(np.linalg.norm(belt)) * duration
+    treadmill = belt_travel > 0.1 * scale and root_travel < 0.25 * belt_travel
+    if opt.in_place == "auto" and not treadmill:
+        return X
+    if opt.in_place == "advance" or treadmill:
+        t = np.arange(T) / fps
+        shift = np.zeros((T, 1, 3))
+        shift[:, 0, :2] = -belt[None] * t[:, None]
+        info["in_place"] = f"advanced at {float(np.linalg.norm(belt)):.3f} source m/s"
+        info["in_place_velocity"] = (-belt).tolist()
+        return X + shift
+    return X
+
+
+def prepare(
+    source: Any,
+    model: mujoco.MjModel,
+    mapping: Mapping,
+    options: RetargetOptions | None = None,
+) -> RetargetProblem:
+    """Steps 1–4 of the module docstring: the targets, weights, contacts and start."""
+    opt = options if options is not None else RetargetOptions()
+    motion = _as_motion(source)
+    if opt.fps is not None and abs(opt.fps - motion.fps) > 1e-9:
+        motion = motion.resample(opt.fps)
+    if motion.translations is not None:
+        motion = motion.fold_translations()
+    sk = motion.skeleton
+    if not isinstance(model, mujoco.MjModel):
+        raise InputError(f"robot model must be a mujoco.MjModel, got {type(model).__name__}")
+    mapping.validate(skeleton=sk, model=model)
+    info: dict[str, Any] = {"source": motion.name, "source_frames": motion.num_frames}
+    q_ref = None if opt.qpos_ref is None else np.asarray(opt.qpos_ref)
+    fit = fit_scale(sk, model, mapping, qpos_ref=q_ref)
+    P = len(mapping.points)
+
+    # -- source positions of the map's points and the feet's source points
+    fk = motion.fk()
+    allpos = np.concatenate((fk[1], motion.end_site_positions(fk)), axis=1)
+    node = np.array([source_point_index(sk, p.source) for p in mapping.points])
+    X = allpos[:, node]
+    foot_nodes = [
+        np.array([source_point_index(sk, s) for s in f.source], np.int64) for f in mapping.feet
+    ]
+    up_s = axis_vector(mapping.source.up)
+    # Floor along the source's up axis.
+    if mapping.feet:
+        all_feet = np.concatenate(foot_nodes)
+        lowest = np.min(allpos[:, all_feet] @ up_s, axis=1)
+    else:
+        lowest = np.min(X @ up_s, axis=1)
+    floor = source_floor(lowest) if mapping.source.floor == "auto" else float(mapping.source.floor)
+    info["source_floor_m"] = floor
+    X = X - floor * up_s
+    feet_X = (allpos[:, np.concatenate(foot_nodes)] if mapping.feet else X[:, :0]) - floor * up_s
+    # Work in a Z-up copy for the in-place and contact tests (the alignment's up part).
+    R = fit.rotation
+    Xz = X @ R.T
+    feet_z = feet_X @ R.T
+    scale_src = float(sk.scale)
+    Xz_adv = _advance(Xz, fit.root, feet_z, motion.fps, scale_src, opt, info)
+    shift = Xz_adv - Xz  # (T, 1|P, 3) horizontal shift in the robot-aligned frame
+    X = X + shift @ R  # back into the source frame (R is orthogonal)
+    feet_z = feet_z + shift[:, :1]
+
+    # -- targets
+    targets = compose_targets(fit, mapping, X)
+
+    # -- foot points: map points on a foot body (or below it), their standing heights
+    pts = mapping.robot_points(model)
+    foot_bodies = np.array(
+        [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f.robot) for f in mapping.feet],
+        np.int64,
+    )
+    d = mujoco.MjData(model)
+    d.qpos[:] = fit.qpos_ref
+    mujoco.mj_kinematics(model, d)
+    geoms = collision_geoms(model)
+    point_foot = np.full(P, -1, np.int64)
+    for k in range(P):
+        for fi, fb in enumerate(foot_bodies):
+            if _body_depth_below(model, int(pts.bodies[k]), int(fb)) is not None:
+                point_foot[k] = fi
+    standing = np.full(P, np.nan)
+    for fi, fb in enumerate(foot_bodies):
+        sub = [
+            g
+            for g in geoms
+            if _body_depth_below(model, int(model.geom_bodyid[g]), int(fb)) is not None
+        ]
+        if not sub:
+            raise MappingError(
+                f"foot body {mapping.feet[fi].robot!r} has no collision geometry to stand on"
+            )
+        sole = float(np.min(geom_lowest_z(model, d, np.asarray(sub))))
+        for k in np.flatnonzero(point_foot == fi):
+            standing[k] = float(fit.robot_ref[k, 2] - sole)
+    fidx = np.flatnonzero(point_foot >= 0)
+
+    # -- contacts per foot point, from the source point each one follows
+    c_pts = source_contacts(
+        Xz_adv[:, fidx],
+        motion.fps,
+        scale_src,
+        height_rel=opt.contact_height_rel,
+        speed_rel=opt.contact_speed_rel,
+        min_phase=opt.min_phase,
+    )
+    F = len(mapping.feet)
+    c_feet = np.zeros((motion.num_frames, F), dtype=bool)
+    for i, k in enumerate(fidx):
+        c_feet[:, point_foot[k]] |= c_pts[:, i]
+    # A foot with no mapped point on it decides its contacts from its source points.
+    for fi in range(F):
+        if not np.any(point_foot == fi):
+            c_f = source_contacts(
+                feet_z[:, _foot_slice(foot_nodes, fi)],
+                motion.fps,
+                scale_src,
+                height_rel=opt.contact_height_rel,
+                speed_rel=opt.contact_speed_rel,
+                min_phase=opt.min_phase,
+            )
+            c_feet[:, fi] = np.any(c_f, axis=1)
+    contacts = SourceContacts(c_pts, fidx.astype(np.int64), point_foot[fidx], c_feet)
+
+    # -- vertical: stand the feet on the floor in contact frames
+    if len(fidx):
+        gap = standing[fidx][None, :] - targets[:, fidx, 2]  # (T, K)
+        sel = gap[c_pts] if np.any(c_pts) else gap.min(axis=0, keepdims=True).ravel()
+        dz = float(np.median(sel))
+    else:
+        dz = float(-np.percentile(targets[..., 2].min(axis=1), 5.0))
+    targets[..., 2] += dz
+    info["target_lift_m"] = dz
+    raw = targets.copy()
+
+    # -- foot lock: pin targets through each contact phase of each foot point
+    if opt.foot_lock:
+        for i, k in enumerate(fidx):
+            c = c_pts[:, i]
+            t = 0
+            T = len(c)
+            while t < T:
+                if not c[t]:
+                    t += 1
+                    continue
+                e = t
+                while e < T and c[e]:
+                    e += 1
+                targets[t:e, k, :2] = np.median(targets[t:e, k, :2], axis=0)
+                targets[t:e, k, 2] = standing[k]
+                t = e
+    # Nothing below the floor, in any frame.
+    floor_min = np.where(point_foot >= 0, standing, 0.0)
+    targets[..., 2] = np.maximum(targets[..., 2], np.where(np.isnan(floor_min), 0.0, floor_min))
+
+    # -- orientation helpers
+    w_pos = np.array([p.position_weight for p in mapping.points])
+    a = float(fit.leg_robot) if fit.leg_robot else 0.5
+    o_idx = [k for k, p in enumerate(mapping.points) if p.orientation_weight > 0]
+    helper_bodies, helper_local, helper_names, helper_w = [], [], [], []
+    helper_t = []
+    if o_idx:
+        names = [mapping.points[k].source for k in o_idx]
+        R_src = source_rotations_world(fk[0], sk, names)  # (T, K, 3, 3)
+        R_rest = rest_rotations_world(sk, names)  # (K, 3, 3)
+        d_ref = d  # kinematics at the reference pose (above)
+        for j, k in enumerate(o_idx):
+            b = int(pts.bodies[k])
+            R_body = d_ref.xmat[b].reshape(3, 3)
+            # Calibration: at rest the source frame (aligned) maps onto the robot body.
+            C = (R @ R_rest[j]).T @ R_body
+            R_t = R @ R_src[:, j] @ C  # (T, 3, 3) robot-world body orientation targets
+            w = mapping.points[k].orientation_weight / (4.0 * a * a)
+            for axis in range(3):
+                for sgn in (1.0, -1.0):
+                    e = np.zeros(3)
+                    e[axis] = sgn * a
+                    helper_bodies.append(b)
+                    helper_local.append(pts.local[k] + e)
+                    helper_names.append(f"{pts.names[k]}:rot{'xyz'[axis]}{'+' if sgn > 0 else '-'}")
+                    helper_w.append(w)
+                    helper_t.append(targets[:, k] + R_t @ e)
+    if helper_bodies:
+        helpers = PointSet(
+            np.asarray(helper_bodies, np.int64), np.asarray(helper_local), tuple(helper_names)
+        )
+        all_pts = pts + helpers
+        all_t = np.concatenate([targets, np.stack(helper_t, axis=1)], axis=1)
+        weights = np.concatenate([w_pos, np.asarray(helper_w)])
+    else:
+        all_pts, all_t, weights = pts, targets, w_pos
+
+    # -- start: root from its target (and orientation), joints at the reference pose
+    q0 = np.broadcast_to(fit.qpos_ref, (motion.num_frames, model.nq)).copy()
+    ra = _root_adr(model)
+    if ra is not None:
+        k = fit.root
+        if o_idx and k in o_idx:
+            j = o_idx.index(k)
+            b = int(pts.bodies[k])
+            C = (R @ rest_rotations_world(sk, [mapping.points[k].source])[0]).T @ d.xmat[b].reshape(
+                3, 3
+            )
+            R_root = R @ source_rotations_world(fk[0], sk, [mapping.points[k].source])[:, 0] @ C
+            del j
+        else:
+            R_root = np.broadcast_to(np.eye(3), (motion.num_frames, 3, 3))
+        q0[:, ra + 3 : ra + 7] = matrix_to_quat(R_root)
+        q0[:, ra : ra + 3] = targets[:, k] - np.einsum("tij,j->ti", R_root, pts.local[k])
+    info.update(
+        {
+            "frames": motion.num_frames,
+            "fps": motion.fps,
+            "scale": fit.summary(),
+            "scale_notes": list(fit.notes),
+            "contact_frames_pct": {
+                f.robot: float(100.0 * c_feet[:, i].mean()) for i, f in enumerate(mapping.feet)
+            },
+        }
+    )
+    return RetargetProblem(
+        model=model,
+        mapping=mapping,
+        fit=fit,
+        fps=float(motion.fps),
+        points=all_pts,
+        targets=all_t,
+        weights=weights,
+        n_keypoints=P,
+        raw_targets=raw,
+        contacts=contacts,
+        foot_bodies=foot_bodies,
+        standing_height=standing,
+        qpos_init=q0,
+        info=info,
+    )
+
+
+def _foot_slice(foot_nodes: list[NDArray], fi: int) -> slice:
+    start = int(sum(len(n) for n in foot_nodes[:fi]))
+    return slice(start, start + len(foot_nodes[fi]))
+
+
+def _root_adr(model: mujoco.MjModel) -> int | None:
+    for j in range(model.njnt):
+        if int(model.jnt_type[j]) == int(mujoco.mjtJoint.mjJNT_FREE):
+            return int(model.jnt_qposadr[j])
+    return None
+
+
+# --------------------------------------------------------------------------- solve
+
+
+def solve_ik_baseline(
+    problem: RetargetProblem, options: RetargetOptions | None = None, *, raw: bool = False
+) -> tuple[Array, Array, float]:
+    """Per-frame IK on the problem's targets (``raw``: before foot locking).
+
+    Returns qpos (T, nq), keypoint errors (T, P) and seconds.
+    """
+    opt = options if options is not None else RetargetOptions()
+    targets = problem.targets.copy()
+    if raw:
+        targets[:, : problem.n_keypoints] = problem.raw_targets
+    kin = MujocoKinematics(problem.model, problem.points, threads=1)
+    res = solve_ik(
+        problem.model,
+        targets,
+        problem.points,
+        weights=problem.weights,
+        qpos_init=problem.qpos_init,
+        iters=opt.ik_iters,
+        tol=1e-6,
+        posture_weight=opt.posture_weight,
+        qpos_ref=np.broadcast_to(problem.fit.qpos_ref, problem.qpos_init.shape),
+        warm_start=True,
+        kinematics=kin,
+        progress=opt.progress,
+    )
+    kin.close()
+    err = res.error[:, : problem.n_keypoints]
+    return res.qpos, err, res.seconds
+
+
+def keypoint_errors(problem: RetargetProblem, qpos: Array, targets: Array | None = None) -> Array:
+    """Distance (T, P) of each map point to its target (m) on ``qpos``."""
+    pts = problem.points
+    P = problem.n_keypoints
+    kin = MujocoKinematics(problem.model, pts, threads=1)
+    p = kin.positions(qpos)[:, :P]
+    kin.close()
+    t = problem.targets[:, :P] if targets is None else targets
+    return np.linalg.norm(p - t, axis=-1)
+
+
+def to_robot(
+    motion_or_model_qpos: Any,
+    robot_model: mujoco.MjModel,
+    mapping: Mapping,
+    options: RetargetOptions | None = None,
+) -> RobotMotion:
+    """Retarget a motion onto a robot (the pipeline of the module docstring).
+
+    Parameters
+    ----------
+    motion_or_model_qpos : Motion or (JointMap, qpos (T, nq), fps)
+        The source motion.
+    robot_model : mujoco.MjModel
+        The robot (any MJCF; a floating base is expected for free-moving robots).
+    mapping : Mapping
+        From :func:`retarget.mapping.load_mapping` or
+        :func:`retarget.automap.propose_mapping`.
+    options : RetargetOptions, optional
+
+    Returns
+    -------
+    RobotMotion
+        With ``keypoint_error (T, P)``, ``contacts (T, F)`` and ``info`` holding the
+        scale fit, contact shares, in-place handling, unreachable frames, solver and
+        timings.
+
+    Raises
+    ------
+    MappingError
+        The map names bodies, sites or joints that do not exist (listing those that do).
+    InputError
+        Bad options or source type.
+    """
+    opt = options if options is not None else RetargetOptions()
+    t0 = time.perf_counter()
+    problem = prepare(motion_or_model_qpos, robot_model, mapping, opt)
+    t_prep = time.perf_counter() - t0
+    qpos, err, t_ik = solve_ik_baseline(problem, opt)
+    info = dict(problem.info)
+    info["solver"] = "ik"
+    info["seconds"] = {"prepare": t_prep, "ik": t_ik}
+    info["seconds"]["total"] = time.perf_counter() - t0
+    leg = problem.fit.leg_robot or 1.0
+    worst = np.nanmax(err, axis=1) if err.shape[1] else np.zeros(len(err))
+    bad = np.flatnonzero(worst > opt.unreachable_rel * leg)
+    info["unreachable_frames"] = bad.tolist()
+    info["unreachable_threshold_m"] = opt.unreachable_rel * leg
+    info["keypoint_error_mean_m"] = float(np.nanmean(err)) if err.size else 0.0
+    info["options"] = opt.to_dict()
+    info["mapping_notes"] = list(mapping.notes)
+    return RobotMotion.from_qpos(
+        robot_model,
+        qpos,
+        problem.fps,
+        keypoint_error=err,
+        keypoint_names=tuple(p.source + "->" + p.robot for p in mapping.points),
+        contacts=problem.contacts.feet,
+        foot_names=problem.foot_names,
+        info=info,
+    )
