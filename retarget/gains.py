@@ -176,8 +176,8 @@ def _subtree_mask(model: mujoco.MjModel, body: int) -> NDArray[np.bool_]:
 def support_dofs(model: mujoco.MjModel, contact_bodies: ArrayLike) -> NDArray[np.bool_]:
     """(nv,) whether each dof's joint body is a contact body or one of its ancestors."""
     chain = np.zeros(model.nbody, dtype=bool)
-    for b in np.asarray(contact_bodies, dtype=np.int64).ravel():
-        b = int(b)
+    for start in np.asarray(contact_bodies, dtype=np.int64).ravel().tolist():
+        b = int(start)
         while b > 0:
             chain[b] = True
             b = int(model.body_parentid[b])
@@ -264,7 +264,7 @@ def joint_gains(
         q = np.asarray(qpos_ref, dtype=np.float64)
         q = q[None] if q.ndim == 1 else q
     if q.ndim != 2 or q.shape[1] != model.nq or len(q) == 0:
-        raise InputError(f"qpos_ref must be (T, {model.nq}), got {np.shape(qpos_ref)}")
+        raise InputError(f"qpos_ref must be (T, {model.nq}), got {q.shape}")
     if not (math.isfinite(zeta) and zeta > 0):
         raise InputError(f"zeta must be > 0, got {zeta}")
     s = float(scale) if scale is not None else model_scale(model)
@@ -291,11 +291,11 @@ def joint_gains(
 
     # Bodies outside each support dof's subtree (the world excluded).
     outside = {}
-    for k in np.flatnonzero(support):
-        b = int(model.jnt_bodyid[model.dof_jntid[dofs[k]]])
+    for c in np.flatnonzero(support).tolist():
+        b = int(model.jnt_bodyid[model.dof_jntid[dofs[c]]])
         out = ~_subtree_mask(model, b)
         out[0] = False
-        outside[int(k)] = out
+        outside[c] = out
 
     data = mujoco.MjData(model)
     frames = np.unique(np.linspace(0, len(q) - 1, min(len(q), _INERTIA_FRAMES)).round().astype(int))
@@ -319,7 +319,7 @@ def joint_gains(
     total = float(model.body_subtreemass[0])
     budget = np.empty(len(dofs))
     source = []
-    for k, i in enumerate(dofs):
+    for k, i in enumerate(dofs.tolist()):
         j = int(model.dof_jntid[i])
         jname = model.joint(j).name
         if jname in limits:

@@ -423,7 +423,7 @@ class Rollout:
         if self.qpos.ndim != 2 or T == 0:
             raise InputError(f"Rollout.qpos must be (T, nq) with T >= 1, got {self.qpos.shape}")
         C, B = len(self.effort_names), len(self.contact_bodies)
-        expect = {
+        expect: dict[str, int | tuple[int, ...]] = {
             "qvel": 2,
             "qpos_ref": self.qpos.shape[1:],
             "ctrl": 2,
@@ -706,7 +706,8 @@ class Rollout:
 
             report = Report.from_json(check_text)
         meta.pop("schema")
-        return cls(**arrays, **meta, check_report=report)
+        kwargs: dict[str, Any] = {**arrays, **meta}
+        return cls(**kwargs, check_report=report)
 
 
 # ---------------------------------------------------------------------- actuators
