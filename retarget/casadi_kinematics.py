@@ -52,7 +52,7 @@ from act_phys._atomic import atomic_path
 from act_phys.errors import InputError, ModelBuildError
 from retarget.kinematics import Array, Kinematics, PointSet, _frames
 
-__all__ = ["CasadiKinematics", "cache_dir", "model_hash", "points_hash"]
+__all__ = ["CasadiKinematics", "cache_dir", "model_hash", "points_hash", "symbolic_fk"]
 
 #: Bumped whenever the generated FK changes, so stale compiled libraries are not reused.
 FK_VERSION = "3"
@@ -80,7 +80,7 @@ def model_hash(model: mujoco.MjModel) -> str:
     """Hash of every model quantity the symbolic FK depends on (16 hex digits)."""
     return _digest(
         [
-            np.frombuffer(f"{FK_VERSION}/{ca.__version__}".encode(), np.uint8),
+            np.frombuffer(f"{FK_VERSION}/{ca.CasadiMeta.version()}".encode(), np.uint8),
             model.body_parentid,
             model.body_pos,
             model.body_quat,
@@ -349,9 +349,11 @@ class CasadiKinematics(Kinematics):
         q = np.ascontiguousarray(q)
         outs = [np.empty(s) for s in shapes]
         buf, trigger = self._mapped(name, q.shape[0]).buffer()
-        buf.set_arg(0, memoryview(q))
+        # Zero-copy: CasADi reads and writes numpy's memory. (The stubs want a size
+        # argument; the documented call is the memoryview alone, which sizes itself.)
+        buf.set_arg(0, memoryview(q))  # type: ignore[call-arg, arg-type]
         for i, o in enumerate(outs):
-            buf.set_res(i, memoryview(o))
+            buf.set_res(i, memoryview(o))  # type: ignore[call-arg, arg-type]
         trigger()
         return outs
 
@@ -365,7 +367,7 @@ class CasadiKinematics(Kinematics):
         q, single = _frames(qpos, self.nq, "qpos")
         T, P = q.shape[0], self.n_points
         p, nz = self._eval("jac", q, [(T, P, 3), (T, self._jac_nnz)])
-        J = np.zeros((T, 3 * P * self.nv))
-        J[:, self._jac_flat] = nz
-        J = J.reshape(T, P, 3, self.nv)
+        flat = np.zeros((T, 3 * P * self.nv))
+        flat[:, self._jac_flat] = nz
+        J = flat.reshape(T, P, 3, self.nv)
         return (p[0], J[0]) if single else (p, J)

@@ -284,7 +284,7 @@ def _mink_solver(kin: Kinematics, damping: float, pw: float, iters: int, tol: fl
     def solve(q0: Array, tgt: Array, w: Array, qref: Array) -> tuple[Array, int, bool]:
         task.cost = np.repeat(np.sqrt(w), 3)
         task.target = np.where(np.isfinite(tgt), tgt, 0.0)
-        tasks = [task]
+        tasks: list[mink.Task] = [task]
         if posture is not None:
             posture.set_target(qref)
             tasks.append(posture)

@@ -512,8 +512,8 @@ class MujocoKinematics(Kinematics):
         com = J_out is not None
         qpos, xpos_d, xmat_d, cdof_d, scom_d = d.qpos, d.xpos, d.xmat, d.cdof, d.subtree_com
         xpos, xmat = np.empty((n, nb, 3)), np.empty((n, nb, 9))
-        cdof = np.empty((n, self.nv, 6)) if com else None
-        scom = np.empty((n, nb, 3)) if com else None
+        cdof = np.empty((n if com else 0, self.nv, 6))
+        scom = np.empty((n if com else 0, nb, 3))
         kin, compos = mujoco.mj_kinematics, mujoco.mj_comPos
         for i, t in enumerate(range(lo, hi)):
             qpos[:] = q[t]
@@ -528,7 +528,7 @@ class MujocoKinematics(Kinematics):
         R = xmat[:, b].reshape(n, len(b), 3, 3)
         p = xpos[:, b] + (R @ self.points.local[:, :, None])[..., 0]
         P_out[lo:hi] = p
-        if not com:
+        if J_out is None:
             return
         o = p - scom[:, self._root]  # (n, P, 3) lever arm from the tree's CoM
         # jacp = v − [o]× ω for all points and dofs as one batched matmul, then masked
