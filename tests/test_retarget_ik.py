@@ -77,6 +77,8 @@ def test_limits_hold_exactly_for_unreachable_targets():
     assert np.max(quat_angle(res.qpos[:, a : a + 4])) == pytest.approx(0.8, abs=1e-9)
     # Errors are reported per frame and point instead of raising.
     assert np.all(np.isfinite(res.error)) and np.max(res.error) > 1e-3
+    shown = solve_ik(m, targets, pts, qpos_init=q, iters=60, progress=True)
+    np.testing.assert_array_equal(shown.qpos, res.qpos)  # the progress bar changes nothing
     free = solve_ik(m, targets, pts, qpos_init=q, iters=60, joint_limits=False)
     assert np.max(free.error) < 1e-6  # the same targets without limits are reachable
 
