@@ -290,16 +290,20 @@ def reference_derivatives(
     return vmid, qvel, qacc
 
 
-def _inverse_dynamics(model: mujoco.MjModel, q: Array, qvel: Array, qacc: Array) -> Array:
-    """(T, nv) generalised forces of the reference with contacts off."""
-    m = copy.deepcopy(model)
-    m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
-    d = mujoco.MjData(m)
-    out = np.empty_like(qvel)
-    for t in range(len(q)):
-        d.qpos[:], d.qvel[:], d.qacc[:] = q[t], qvel[t], qacc[t]
-        mujoco.mj_inverse(m, d)
-        out[t] = d.qfrc_inverse
+def _inverse_dynamics(m: mujoco.MjModel, q: Array, qvel: Array, qacc: Array) -> Array:
+    """(T, nv) generalised forces of the reference with contacts off (``m``'s flags are
+    restored afterwards)."""
+    flags = int(m.opt.disableflags)
+    m.opt.disableflags = flags | int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    try:
+        d = mujoco.MjData(m)
+        out = np.empty_like(qvel)
+        for t in range(len(q)):
+            d.qpos[:], d.qvel[:], d.qacc[:] = q[t], qvel[t], qacc[t]
+            mujoco.mj_inverse(m, d)
+            out[t] = d.qfrc_inverse
+    finally:
+        m.opt.disableflags = flags
     return out
 
 
@@ -816,16 +820,14 @@ def _actuation(model: mujoco.MjModel, q0: Array, gains: JointGains) -> _Actuatio
 # ------------------------------------------------------------------------ simulate
 
 
-def _integrator_model(
-    model: mujoco.MjModel, options: SimulateOptions, fps: float
-) -> tuple[mujoco.MjModel, int]:
-    m = copy.deepcopy(model)
-    dt = options.timestep if options.timestep is not None else float(model.opt.timestep)
+def _set_integrator(m: mujoco.MjModel, options: SimulateOptions, fps: float) -> int:
+    """Set ``m``'s timestep (frames on steps) and integrator; returns steps per frame."""
+    dt = options.timestep if options.timestep is not None else float(m.opt.timestep)
     n = max(1, round(1.0 / (fps * dt)))
     m.opt.timestep = 1.0 / (fps * n)
     if options.integrator != "model":
         m.opt.integrator = _INTEGRATOR[options.integrator]
-    return m, n
+    return n
 
 
 def simulate(
@@ -937,7 +939,8 @@ def simulate(
         f_ff = tau_ff @ np.linalg.pinv(act.moment.T).T
 
     # ----------------------------------------------------------- simulation model
-    m, n = _integrator_model(dyn, options, fps)
+    m = dyn  # a copy already: the timestep, integrator and servo damping go on it
+    n = _set_integrator(m, options, fps)
     h = float(m.opt.timestep)
     implicit = int(m.opt.integrator) in (
         int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST),
