@@ -488,6 +488,38 @@ def test_cli_simulates_a_robot_motion(tmp_path, capsys):
     assert "wing_joint" in capsys.readouterr().err
 
 
+def test_cli_reads_robot_motion_files_of_the_retargeter(tmp_path):
+    from retarget.robot_motion import RobotMotion
+
+    q = go1_stand(go1(), 12)
+    src = tmp_path / "rm.npz"
+    RobotMotion.from_qpos(mujoco.MjModel.from_xml_path(str(GO1)), q, 30.0).save_npz(src)
+    out = tmp_path / "r.npz"
+    assert main(["simulate", str(src), "--robot", str(GO1), "--no-check", "-o", str(out)]) == 0
+    r = Rollout.load(out)
+    assert np.allclose(r.qpos_ref, q) and not r.fell
+    # The same motion with an xyzw root quaternion, as quat_order says.
+    with np.load(src) as z:
+        arrays = {k: z[k] for k in ("fps", "root_pos", "dof_pos", "joint_names")}
+        arrays["root_quat"] = z["root_quat"][:, [1, 2, 3, 0]]
+    np.savez(tmp_path / "xyzw.npz", quat_order=np.array("xyzw"), **arrays)
+    assert (
+        main(
+            [
+                "simulate",
+                str(tmp_path / "xyzw.npz"),
+                "--robot",
+                str(GO1),
+                "--no-check",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    assert np.allclose(Rollout.load(out).qpos_ref, q)
+
+
 def test_cli_simulates_a_skeleton_motion(tmp_path):
     bvh = Path(__file__).resolve().parents[1] / "examples" / "data" / "cmu_01_01.bvh"
     out = tmp_path / "cmu.npz"

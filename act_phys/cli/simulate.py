@@ -7,8 +7,9 @@ Inputs
     ``PATH`` is one of
 
     - a robot motion ``.npz`` (the output of ``act-phys retarget``: ``fps``,
-      ``root_pos`` (T, 3) m, ``root_quat`` (T, 4) wxyz, ``dof_pos`` (T, D) and
-      ``joint_names`` (D,) in any order) with ``--robot ROBOT.xml``;
+      ``root_pos`` (T, 3) m, ``root_quat`` (T, 4) wxyz (or as ``quat_order`` says),
+      ``dof_pos`` (T, D) and ``joint_names`` (D,) of hinge/slide joints in any order;
+      :class:`retarget.robot_motion.RobotMotion` files) with ``--robot ROBOT.xml``;
     - a plain ``.npz`` with a ``qpos`` array (T, nq) (and ``fps``, else ``--fps``) on
       ``--robot`` or ``--model``;
     - a motion file (BVH, glTF/GLB clip, AnyTop features, act-phys NPZ motion), put on
@@ -130,8 +131,15 @@ def read_robot_motion(path: Path, model: Any) -> tuple[np.ndarray, float]:
             dof_pos = np.asarray(z["dof_pos"], dtype=np.float64)
             names = [str(n) for n in np.asarray(z["joint_names"]).ravel()]
             fps = float(np.asarray(z["fps"]).ravel()[0])
+            order = str(z["quat_order"]) if "quat_order" in z.files else "wxyz"
     except (OSError, ValueError) as exc:
         raise FormatError(f"cannot read npz: {exc}", path=path) from None
+    if order not in ("wxyz", "xyzw"):
+        raise FormatError(f"quat_order must be 'wxyz' or 'xyzw', got {order!r}", path=path)
+    if order == "xyzw":
+        from act_phys.rotations import xyzw_to_quat
+
+        root_quat = xyzw_to_quat(root_quat)
     T = len(root_pos)
     if root_pos.shape != (T, 3) or root_quat.shape != (T, 4) or dof_pos.shape != (T, len(names)):
         raise FormatError(
