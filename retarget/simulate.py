@@ -4,10 +4,14 @@
 controller would, with the root left unactuated, and returns a :class:`Rollout`.
 
 Reference
-    Between frames the reference is interpolated on the configuration manifold:
-    ``q(t_k + a/fps) = mj_integratePos(q_k, v_{k+½}, a/fps)`` with the mid-frame velocity
-    ``v_{k+½} = mj_differentiatePos(q_k, q_{k+1}) · fps`` — linear for hinges, slides and
-    the root position, slerp for ball joints and the root orientation. Frame velocities
+    Between frames the reference is interpolated on the configuration manifold, in the
+    tangent space at frame ``k``: ``q(t_k + a/fps) = mj_integratePos(q_k, δ(a), 1/fps)``.
+    ``"linear"``: ``δ = a·v_{k+½}`` with the mid-frame velocity ``v_{k+½} =
+    mj_differentiatePos(q_k, q_{k+1}) · fps`` — linear for hinges, slides and the root
+    position, slerp for ball joints and the root orientation. ``"cubic"`` (default): the
+    cubic Hermite through ``q_k`` and ``q_{k+1}`` with the frame velocities as tangents
+    (C¹ across frames, whose acceleration is linear over the interval as the
+    interpolated feed-forward is; it halves the pendulum test's error). Frame velocities
     are the mean of the neighbouring mid-frame velocities and accelerations their
     difference × fps (one-sided at the ends).
 
@@ -36,9 +40,10 @@ Stabilising armature
     :attr:`SimulateOptions.armature_ratio`.
 
 Inverse-dynamics feed-forward
-    ``τ_ff = mj_inverse(q_ref, q̇_ref, q̈_ref)`` on a copy of the model with contacts
-    disabled; only its joint part is applied (the root's six entries are the external
-    wrench a contact-free reference would need, which nothing may supply).
+    ``τ_ff = mj_inverse(q_ref, q̇_ref, q̈_ref)`` on the rollout's model (with its
+    stabilising armature) with contacts disabled; only its joint part is applied (the
+    root's six entries are the external wrench a contact-free reference would need,
+    which nothing may supply).
 
 Residual force (``residual_force``, "residual force control")
     An optional virtual wrench on the root body (at its centre of mass, world frame): a
@@ -65,6 +70,8 @@ Falling
     default ``fall_distance_rel × scale`` = 0.5 × scale, ≈ 0.45 m for a human whose
     scale is a 0.9 m leg: the 0.5 m body-deviation termination of DeepMimic- and
     PHC-style imitation benchmarks, made scale-relative so it holds for a fox).
+    ``Rollout.fall_reason`` says which: an in-place ("treadmill") clip walks away from
+    its reference in physics and ends with reason "centre of mass".
 """
 
 from __future__ import annotations
