@@ -44,7 +44,8 @@ Artifacts and their ground truth (``Labels.series`` is the per-frame injected ma
     The root is raised by ``magnitude`` m over a frame range (by default the longest
     grounded run: frames in which some body's lowest geometry is within the contact
     height of the floor in the clean clip). Labels: ``mask`` the frames of the range
-    that are grounded in the clean clip; ``series`` the gap ``h(t) + c(t)`` there.
+    that are grounded in the clean clip and end up above the floor; ``series`` the gap
+    ``h(t) + c(t)`` there.
 
 ``limit``
     A hinge or ball joint is pushed ``magnitude`` rad past its range: the joint blends
@@ -640,7 +641,8 @@ def _float(s: _Setup) -> Injected:
     lift = s.magnitude * w
     q = s.qpos.copy()
     q[:, int(s.model.jnt_qposadr[fj]) + 2] += lift
-    mask = grounded & (w > 0)
+    # A clip that already penetrates deeper than the lift is still not floating.
+    mask = grounded & (w > 0) & (lift + c > 0)
     gap = np.where(mask, lift + c, 0.0)
     lab = s.labels(
         "float",
@@ -900,7 +902,7 @@ def _skate(s: _Setup) -> Injected:
         mujoco.mju_mat2Quat(quat_clean[t], ctx.xmat[t, foot])
     max_pos = max_rot = 0.0
     moved = np.flatnonzero(np.abs(amount) > 0)
-    for t in moved:
+    for t in moved.tolist():
         qt, ep, er = _ik_pose(
             m,
             data,
@@ -1237,8 +1239,9 @@ def _selfpen(s: _Setup) -> Injected:
     data.qpos[:] = s.qpos[tm]
     mujoco.mj_kinematics(m, data)
     distmax = 10.0 * s.scale
-    active = np.flatnonzero(w > 0)
-    cands = []
+    active = np.flatnonzero(w > 0).tolist()
+    # (is a contact body, clean distance at the middle frame, limb, trunk, geom, geom)
+    found: list[tuple[bool, float, int, int, int, int]] = []
     for e in ends:
         ch = chain(m, e)
         ch_set = set(ch)
@@ -1252,25 +1255,31 @@ def _selfpen(s: _Setup) -> Injected:
                     if not _collidable(m, g1, g2):
                         continue
                     d0 = float(mujoco.mj_geomDistance(m, data, g1, g2, distmax, None))
-                    cands.append([e in contact_set, False, d0, e, tb, g1, g2])
-    if not cands:
+                    found.append((e in contact_set, d0, e, tb, g1, g2))
+    if not found:
         what = "" if s.body is None else f" for {s.body!r}"
         raise InputError(f"selfpen found no collidable limb-end / trunk geom pair{what}")
     # Non-contact limbs first (moving a stance foot would also lift it), nearest first;
     # one geom pair per (limb, trunk body) so the attempts cover different bodies.
-    cands.sort(key=lambda c: (c[0], c[2]))
+    found.sort(key=lambda c: (c[0], c[1]))
     seen: set[tuple[int, int]] = set()
-    cands = [c for c in cands if (c[3], c[4]) not in seen and not seen.add((c[3], c[4]))]
+    cands: list[tuple[bool, float, int, int, int, int]] = []
+    for c in found:
+        if (c[2], c[3]) not in seen:
+            seen.add((c[2], c[3]))
+            cands.append(c)
     cands = cands[:24]
-    for c in cands:
+
+    def overlaps_clean(g1: int, g2: int) -> bool:
         for t in active:
             data.qpos[:] = s.qpos[t]
             mujoco.mj_kinematics(m, data)
-            if mujoco.mj_geomDistance(m, data, c[5], c[6], distmax, None) < 0:
-                c[1] = True
-                break
+            if mujoco.mj_geomDistance(m, data, g1, g2, distmax, None) < 0:
+                return True
+        return False
+
     # A pair that already overlaps would make the labelled depth the clean one's.
-    cands = [c for c in cands if not c[1]]
+    cands = [c for c in cands if not overlaps_clean(c[4], c[5])]
     if not cands:
         raise InputError(
             "selfpen: every collidable limb-end / trunk pair already overlaps in the clean "
@@ -1281,8 +1290,8 @@ def _selfpen(s: _Setup) -> Injected:
     cd = mujoco.MjData(cm)
     share = OTHER_OVERLAP_SHARE * s.magnitude + 1e-6
     result = None
-    tried = []
-    for _, _, _, e, tb, g1, g2 in cands[:12]:
+    tried: list[tuple[Any, ...]] = []
+    for _, _, e, tb, g1, g2 in cands[:12]:
         ch = chain(m, e)
         dofs, jn = _chain_dofs(m, ch)
         moved = set(ch) | {x for x in range(m.nbody) if e in _ancestors(m, x)}

@@ -1,0 +1,519 @@
+"""Do the checks find known artifacts? Per-frame recall/precision and magnitude error.
+
+Run: ``python benchmarks/bench_detection.py [--quick]`` (about two minutes on one core;
+``--quick`` runs the fox walk and the CMU slice only).
+
+For each ground-truth clip (bundled glTF assets and a slice of CMU 01_01) each artifact
+of :mod:`act_phys.corrupt` is injected with a known size, ``act_phys.check`` scores the
+corrupted clip, and the per-frame detections of the family that should see it are
+compared with the labels.
+
+Ground-truth preparation (stated, because the raw clips are not physically clean):
+
+1. **Floor.** The asset clips stand on a floor the builder's geometry does not put at
+   z = 0 (its capsules reach below the skinned mesh; see ``rest_lift_m``), so every
+   clip is shifted vertically by the checks' own robust floor estimate
+   (``floor="auto"``), making the floor z = 0 for clean and corrupted clips alike.
+2. **Root motion.** The asset locomotion clips are *in place* (the root never moves,
+   the stance feet slide backwards as on a treadmill: the median in-contact foot
+   slides faster than the skate speed). Such a clip is given, frame by frame, the
+   horizontal root velocity that cancels the median velocity of its in-contact feet
+   (the usual root-motion extraction from foot plants), so its stance feet are nearly
+   still.
+3. **Length.** A cyclic clip (last pose within 1.5 median frame steps of the first) is
+   played three times so the injected ranges have ramps and a plateau.
+
+Scoring. ``P`` are the labelled frames whose injected magnitude exceeds the check's own
+tolerance for that family (a 1 mm penetration is not expected to be reported by a check
+whose tolerance is 1 % of scale); labelled frames below it are "don't care" and count
+neither way. Recall = detected ∩ P / P; precision = detected ∩ P / (detected − don't
+care). Detected frames per family:
+
+- skate: ``contact.skating`` of the dragged body (in contact and sliding faster than
+  the skate speed); magnitude: the check's slide per frame summed over the labelled
+  frames vs the injected drag (the sum of the labels' series).
+- penetrate: ``ground.penetration > penetration_tolerance``; magnitude: mean depth over
+  P vs the labels' mean depth over P.
+- float: ``ground.floating > 0``; P = labelled frames with the gap above the contact
+  height; magnitude: mean gap over P.
+- limit: ``joint_limits.excess_deg`` of the pushed joint > the tolerance; magnitude:
+  mean excess over P.
+- selfpen: ``self_penetration.depth > tolerance`` (the deepest pair of the frame);
+  magnitude: mean depth over P. The row ``selfpen/pair`` scores only the labelled body
+  pair, from the check's own collision pass (``CheckContext.contacts``), which the
+  report does not expose per pair.
+- jitter: root-position noise of std σ = 1 % of scale. The smoothness family has a
+  per-frame jitter series but no per-frame flag, so this benchmark flags a frame when
+  the RMS of ``smoothness.jitter_mm`` over a centred window of ~1/6 s exceeds 0.5 % of
+  scale (stated, not a check threshold); magnitude: RMS of ``jitter_mm`` over P vs σ.
+
+``clean`` is the same detector on the clean clip over all frames (share of frames
+flagged) and the same magnitude statistic over the labelled frames: what "near zero"
+means, measured.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _machine import machine
+
+import act_phys
+import mjcf
+from act_phys.checks import CheckContext, CheckOptions
+from act_phys.checks.contact import lowest_geometry, resolve_contact_bodies, slide_velocity
+from act_phys.corrupt import envelope, inject
+from act_phys.errors import ActPhysError
+
+DATA = Path(__file__).resolve().parent.parent / "examples" / "data"
+CLIPS = [
+    ("fox", "Walk"),
+    ("fox", "Run"),
+    ("horse", "Walk"),
+    ("horse", "Trot"),
+    ("bird", "Walk"),
+    ("spider", "Walk"),
+    ("snake", "Side winding"),
+    ("cmu", "01_01[0:480]"),
+]
+QUICK = [("fox", "Walk"), ("cmu", "01_01[0:480]")]
+MIN_SKATE = 6  # frames
+
+
+@dataclass
+class Clip:
+    name: str
+    model: Any
+    qpos: np.ndarray
+    fps: float
+    scale: float
+    prep: str
+
+
+# ====================================================================== ground truth
+
+
+def _free_adr(model: Any) -> int:
+    import mujoco
+
+    for j in range(model.njnt):
+        if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
+            return int(model.jnt_qposadr[j])
+    raise ActPhysError("model has no free joint")
+
+
+def prepare(asset_name: str, clip_name: str) -> Clip:
+    """Build the model and make the clip a ground truth (see the module docstring)."""
+    if asset_name == "cmu":
+        motion = act_phys.load(DATA / "cmu_01_01.bvh").slice(0, 480)
+        built = mjcf.build(motion.skeleton, None, (motion,))
+    else:
+        asset = act_phys.load_asset(DATA / f"{asset_name}-animations.glb")
+        motion = asset.clip(clip_name)
+        built = mjcf.build(asset.skeleton, asset, tuple(asset.clips.values()))
+    model = built.model
+    q = np.array(built.joint_map.to_qpos(motion))
+    fps = float(motion.fps)
+    adr = _free_adr(model)
+    notes = []
+    raw = act_phys.check(model, q.copy(), fps, floor="auto")  # check freezes its input
+    floor = float(raw.floor["height_m"])
+    q[:, adr + 2] -= floor
+    notes.append(f"floor {floor * 1000:+.1f} mm")
+    ctx = CheckContext(model, q.copy(), fps)
+    scale = ctx.scale
+    bodies, _ = resolve_contact_bodies(model, None)
+    if bodies.size:
+        low = lowest_geometry(ctx, bodies)
+        opt = CheckOptions()
+        h_c = opt.absolute("contact_height", scale)
+        v = slide_velocity(ctx, low)
+        on = low.height <= h_c
+        # In place: the median in-contact foot slides faster than the skate speed.
+        if on.any() and np.median(np.linalg.norm(v[on], axis=-1)) > opt.absolute(
+            "skate_speed", scale
+        ):
+            # Per frame, the velocity that stills the median in-contact foot; frames
+            # without contact take the clip's median; integrated into the root path.
+            T = len(q)
+            vel = np.tile(-np.median(v[on], axis=0), (T, 1))
+            for t in range(T):
+                if on[t].any():
+                    vel[t] = -np.median(v[t][on[t]], axis=0)
+            path = np.concatenate(([[0.0, 0.0]], np.cumsum(0.5 * (vel[1:] + vel[:-1]), 0) / fps))
+            q[:, adr : adr + 2] += path
+            notes.append(f"root motion {np.linalg.norm(vel.mean(axis=0)):.2f} m/s")
+    p = motion.positions()
+    step = float(np.median(np.linalg.norm(p[1:] - p[:-1], axis=-1).mean(axis=1)))
+    wrap = float(np.linalg.norm(p[0] - p[-1], axis=-1).mean())
+    if asset_name != "cmu" and wrap <= 1.5 * step:
+        T = len(q)
+        d = q[-1, adr : adr + 2] - q[0, adr : adr + 2]
+        per = d * (T / max(T - 1, 1))  # root advance per cycle
+        tiles = [q.copy() for _ in range(3)]
+        for k in range(1, 3):
+            tiles[k][:, adr : adr + 2] += k * per
+        q = np.concatenate(tiles)
+        notes.append("looped x3")
+    return Clip(f"{asset_name}/{clip_name}", model, q, fps, scale, ", ".join(notes))
+
+
+# ====================================================================== scoring
+
+
+def _window_rms(x: np.ndarray, n: int) -> np.ndarray:
+    x = np.nan_to_num(np.asarray(x, dtype=np.float64), nan=0.0)
+    k = np.ones(n) / n
+    return np.sqrt(np.convolve(x**2, k, mode="same"))
+
+
+def _pr(det: np.ndarray, pos: np.ndarray, dc: np.ndarray) -> tuple[float, float]:
+    tp = int(np.sum(det & pos))
+    fp = int(np.sum(det & ~pos & ~dc))
+    rec = tp / max(int(pos.sum()), 1) if pos.any() else float("nan")
+    prec = tp / (tp + fp) if tp + fp else (1.0 if not pos.any() else 0.0)
+    return rec, prec
+
+
+def _col(family: Any, series: str, name: str) -> int:
+    return list(family.details["columns"][series]).index(name)
+
+
+def score(clip: Clip, art: str, report: Any, clean: Any, lab: Any, q: np.ndarray) -> list[dict]:
+    """Rows of the table for one artifact."""
+    f, fc = report.families, clean.families
+    mask, ser = lab.mask, lab.series
+    rows = []
+
+    def row(kind: str, det, det_c, pos, est, true, est_c, unit, k=1.0, net_of=None):
+        # Skate and jitter labels are the injected part only: net of what the clean
+        # clip shows over the same frames (noise adds in quadrature, slides roughly
+        # linearly). The other labels are the total depth / gap / excess.
+        if net_of == "quadrature":
+            net = np.sqrt(max(est**2 - est_c**2, 0.0))
+        elif net_of == "linear":
+            net = est - est_c
+        else:
+            net = est
+        dc = mask & ~pos
+        rec, prec = _pr(det, pos, dc)
+        # The same, ignoring frames the clean clip already flags (its own artifacts).
+        _, prec_star = _pr(det, pos, dc | (det_c & ~pos))
+        rows.append(
+            {
+                "clip": clip.name,
+                "artifact": kind,
+                "magnitude": f"{lab.magnitude * k:.3g} {unit}",
+                "P": int(pos.sum()),
+                "dc": int(dc.sum()),
+                "recall": rec,
+                "precision": prec,
+                "precision_star": prec_star,
+                "est": est * k,
+                "true": true * k,
+                "rel_err": abs(est - true) / true if true else float("nan"),
+                "rel_err_star": abs(net - true) / true if true else float("nan"),
+                "clean_pct": 100.0 * float(np.mean(det_c)),
+                "clean_val": est_c * k,
+                "unit": unit,
+            }
+        )
+
+    if art == "skate":
+        c, cc = f["contact"], fc["contact"]
+        body = lab.details["body"]
+        i = _col(c, "skating", body)
+        v = c.thresholds["skate_speed_mps"]
+        pos = mask & (ser * clip.fps > v)
+        slide = c.series["slide_speed"][:, i] / clip.fps
+        slide_c = cc.series["slide_speed"][:, i] / clip.fps
+        row(
+            "skate",
+            c.series["skating"][:, i],
+            cc.series["skating"][:, i],
+            pos,
+            float(slide[mask].sum()),
+            float(ser[mask].sum()),
+            float(slide_c[mask].sum()),
+            "mm",
+            1000.0,
+            net_of="linear",
+        )
+    elif art == "penetrate":
+        g, gc = f["ground"], fc["ground"]
+        tol = g.thresholds["penetration_tolerance_m"]
+        pos = mask & (ser > tol)
+        pen, pen_c = g.series["penetration"], gc.series["penetration"]
+        row(
+            "penetrate",
+            pen > tol,
+            pen_c > tol,
+            pos,
+            _mean(pen, pos),
+            _mean(ser, pos),
+            _mean(pen_c, pos),
+            "mm",
+            1000.0,
+        )
+    elif art == "float":
+        g, gc = f["ground"], fc["ground"]
+        h_c = g.thresholds["contact_height_m"]
+        pos = mask & (ser > h_c)
+        fl, fl_c = g.series["floating"], gc.series["floating"]
+        row(
+            "float",
+            fl > 0,
+            fl_c > 0,
+            pos,
+            _mean(fl, pos),
+            _mean(ser, pos),
+            _mean(fl_c, pos),
+            "mm",
+            1000.0,
+        )
+    elif art == "limit":
+        jl, jlc = f["joint_limits"], fc["joint_limits"]
+        j = _col(jl, "excess_deg", lab.joints[0])
+        tol = np.radians(jl.thresholds["joint_limit_tolerance_deg"])
+        pos = mask & (ser > tol)
+        ex = np.radians(jl.series["excess_deg"][:, j])
+        ex_c = np.radians(jlc.series["excess_deg"][:, j])
+        row(
+            "limit",
+            ex > tol,
+            ex_c > tol,
+            pos,
+            _mean(ex, pos),
+            _mean(ser, pos),
+            _mean(ex_c, pos),
+            "deg",
+            np.degrees(1.0),
+        )
+    elif art == "selfpen":
+        sp, spc = f["self_penetration"], fc["self_penetration"]
+        tol = sp.thresholds["self_penetration_tolerance_m"]
+        pos = mask & (ser > tol)
+        d, d_c = sp.series["depth"], spc.series["depth"]
+        row(
+            "selfpen",
+            d > tol,
+            d_c > tol,
+            pos,
+            _mean(d, pos),
+            _mean(ser, pos),
+            _mean(d_c, pos),
+            "mm",
+            1000.0,
+        )
+        pair = set(lab.bodies)
+        pd = _pair_depth(clip, q, pair)
+        pd_c = _pair_depth(clip, clip.qpos, pair)
+        row(
+            "selfpen/pair",
+            pd > tol,
+            pd_c > tol,
+            pos,
+            _mean(pd, pos),
+            _mean(ser, pos),
+            _mean(pd_c, pos),
+            "mm",
+            1000.0,
+        )
+    elif art == "jitter":
+        s, sc = f["smoothness"], fc["smoothness"]
+        n = max(3, round(clip.fps / 6)) | 1
+        thr = 0.005 * clip.scale * 1000.0
+        jm, jm_c = s.series["jitter_mm"], sc.series["jitter_mm"]
+        det = _window_rms(jm, n) > thr
+        det_c = _window_rms(jm_c, n) > thr
+        pos = mask & (ser * 1000.0 > thr) & np.isfinite(jm)
+        row(
+            "jitter",
+            det,
+            det_c,
+            pos,
+            _rms(jm, pos) / 1000.0,
+            _rms(ser * 1000.0, pos) / 1000.0,
+            _rms(jm_c, pos) / 1000.0,
+            "mm",
+            1000.0,
+            net_of="quadrature",
+        )
+    return rows
+
+
+def _mean(x: np.ndarray, sel: np.ndarray) -> float:
+    return float(np.mean(x[sel])) if sel.any() else float("nan")
+
+
+def _rms(x: np.ndarray, sel: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.asarray(x)[sel] ** 2))) if sel.any() else float("nan")
+
+
+def _pair_depth(clip: Clip, q: np.ndarray, pair: set[str]) -> np.ndarray:
+    """(T,) deepest penetration of one body pair in the checks' collision pass."""
+    ctx = CheckContext(clip.model, q, clip.fps)
+    c = ctx.contacts
+    out = np.zeros(len(q))
+    m = clip.model
+    for fr, (a, b), d in zip(c.frame, c.body, c.dist, strict=True):
+        if {m.body(int(a)).name, m.body(int(b)).name} == pair:
+            out[fr] = max(out[fr], -d)
+    return out
+
+
+# ====================================================================== run
+
+
+def magnitudes(clip: Clip) -> dict[str, dict[str, Any]]:
+    s = clip.scale
+    return {
+        "skate": {},  # set per clip from the stance phase (see run_clip)
+        "penetrate": {"magnitude": 0.05 * s},
+        "float": {"magnitude": 0.1 * s},
+        "limit": {"magnitude": 0.2},
+        "selfpen": {"magnitude": 0.03 * s},
+        "jitter": {"magnitude": 0.01 * s, "body": clip.model.body(1).name, "frames": None},
+    }
+
+
+def run_clip(clip: Clip) -> tuple[list[dict], list[str]]:
+    rows: list[dict] = []
+    notes: list[str] = []
+    clean = act_phys.check(clip.model, clip.qpos.copy(), clip.fps)
+    T = len(clip.qpos)
+    sp = clean.families["self_penetration"].details["worst_pairs"][:2]
+    gw = clean.families["ground"].details["worst_bodies"][:2]
+    notes.append(
+        f"{clip.name} clean: worst self-penetration "
+        + (", ".join(f"{'/'.join(p['bodies'])} {p['max_mm']:.0f} mm" for p in sp) or "none")
+        + "; worst floor penetration "
+        + (", ".join(f"{b['body']} {b['max_mm']:.0f} mm" for b in gw) or "none")
+    )
+    opt = CheckOptions()
+    for art, kw in magnitudes(clip).items():
+        kw = dict(kw)
+        if kw.get("frames", 0) is None:
+            kw["frames"] = (T // 4, T - T // 4)
+        kw.setdefault("frames", (T // 4, T - T // 4) if art not in ("skate", "float") else None)
+        if art == "skate":
+            # The longest stance phase, at most 0.3 s of it, dragged so that the plateau
+            # slides at 3x the check's skate speed.
+            try:
+                probe = inject(
+                    clip.model, clip.qpos, clip.fps, "skate", magnitude=1e-4 * clip.scale
+                )
+            except ActPhysError as exc:
+                notes.append(f"{clip.name} skate: not injected ({exc})"[:300])
+                continue
+            a, b = probe.labels.details["phase"]
+            b = min(b, a + max(round(0.3 * clip.fps), MIN_SKATE))
+            v = opt.absolute("skate_speed", clip.scale)
+            e = envelope(T, a, b, 3)[a:b]
+            kw.update(
+                magnitude=3.0 * v * e.max() * e.sum() / clip.fps / e.max(),
+                body=probe.labels.details["body"],
+                frames=(a, b),
+            )
+        try:
+            out = inject(clip.model, clip.qpos, clip.fps, art, seed=0, **kw)
+        except ActPhysError as exc:
+            notes.append(f"{clip.name} {art}: not injected ({type(exc).__name__}: {exc})"[:300])
+            continue
+        report = act_phys.check(clip.model, out.qpos.copy(), clip.fps)
+        rows.extend(score(clip, art, report, clean, out.labels, out.qpos))
+        if art == "selfpen":
+            lab = out.labels
+            notes.append(
+                f"{clip.name} selfpen: {lab.details['limb_body']} into "
+                f"{lab.details['trunk_body']}, other pairs up to "
+                f"{lab.details['other_overlap_max_m'] * 1000:.1f} mm"
+            )
+        if art == "skate":
+            notes.append(
+                f"{clip.name} skate: {out.labels.details['body']} over phase "
+                f"{out.labels.details['phase']} ({out.labels.details['ik']} IK)"
+            )
+    return rows, notes
+
+
+def _f(x: float, spec: str = ".2f") -> str:
+    return "—" if x is None or not np.isfinite(x) else format(x, spec)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fox walk and CMU only")
+    args = ap.parse_args()
+    t0 = time.perf_counter()
+    rows: list[dict] = []
+    notes: list[str] = []
+    preps: list[str] = []
+    for asset, name in QUICK if args.quick else CLIPS:
+        clip = prepare(asset, name)
+        preps.append(
+            f"{clip.name}: {len(clip.qpos)} frames at {clip.fps:g} fps, scale "
+            f"{clip.scale:.3f} m ({clip.prep})"
+        )
+        r, n = run_clip(clip)
+        rows.extend(r)
+        notes.extend(n)
+    print(f"bench_detection — {machine()}")
+    print(f"{time.perf_counter() - t0:.0f} s\n")
+    print("ground truth:")
+    for p in preps:
+        print("  " + p)
+    hdr = (
+        f"{'clip':22s} {'artifact':13s} {'size':>10s} {'P':>4s} {'dc':>3s} {'recall':>6s} "
+        f"{'prec':>5s} {'prec*':>5s} {'est':>8s} {'true':>8s} {'err':>6s} {'err*':>6s} "
+        f"{'clean%':>6s} {'clean':>8s}"
+    )
+    print("\n" + hdr + "\n" + "-" * len(hdr))
+    for r in rows:
+        print(
+            f"{r['clip']:22s} {r['artifact']:13s} {r['magnitude']:>10s} {r['P']:4d} "
+            f"{r['dc']:3d} {_f(r['recall']):>6s} {_f(r['precision']):>5s} "
+            f"{_f(r['precision_star']):>5s} {_f(r['est'], '.2f'):>8s} {_f(r['true'], '.2f'):>8s} "
+            f"{_f(100 * r['rel_err'], '.1f') + '%':>6s} "
+            f"{_f(100 * r['rel_err_star'], '.1f') + '%':>6s} {_f(r['clean_pct'], '.1f'):>6s} "
+            f"{_f(r['clean_val'], '.2f'):>8s}"
+        )
+    ok = [
+        r for r in rows if r["recall"] >= 0.95 and r["precision"] >= 0.95 and r["rel_err"] <= 0.10
+    ]
+    ok_star = [
+        r
+        for r in rows
+        if r["recall"] >= 0.95 and r["precision_star"] >= 0.95 and r["rel_err_star"] <= 0.10
+    ]
+    print(f"\n{len(ok)}/{len(rows)} rows meet recall & precision >= 0.95 and error <= 10 %")
+    print(f"{len(ok_star)}/{len(rows)} with prec* and err* (clean clip's own artifacts set aside)")
+    print("\nper artifact (frames pooled over clips):")
+    for kind in dict.fromkeys(r["artifact"] for r in rows):
+        rs = [r for r in rows if r["artifact"] == kind]
+        tp = sum(r["recall"] * r["P"] for r in rs if np.isfinite(r["recall"]))
+        P = sum(r["P"] for r in rs)
+        errs = [r["rel_err_star"] for r in rs if np.isfinite(r["rel_err_star"])]
+        print(
+            f"  {kind:13s} clips {len(rs)}  recall {tp / max(P, 1):.3f}  "
+            f"precision min {min(r['precision'] for r in rs):.2f} "
+            f"(prec* min {min(r['precision_star'] for r in rs):.2f})  "
+            f"err* median {100 * float(np.median(errs)) if errs else float('nan'):.1f} %  "
+            f"clean flagged max {max(r['clean_pct'] for r in rs):.1f} %"
+        )
+    print("\nnotes:")
+    for n in notes:
+        print("  " + n)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
