@@ -4,6 +4,10 @@ Run: ``python benchmarks/bench_simulate.py``. For each case: model size, referen
 frames and rate, simulation steps per frame, simulated frames per second (the rollout
 loop alone, without the checks), real-time factor, and what happened: fall frame (or
 "-"), mean joint error, mean body-position error, peak effort / budget, residual use.
+Then a stability table: G1 and Go1 standing still for 2 s at the models' 2 ms step
+with the stable PD (implicitfast) or explicit PD (Euler), with and without the
+stabilising armature: fell, root-height peak-to-peak after the first 0.3 s (a standing
+robot should not bounce) and max body-position error.
 Single process, one core. Takes about a minute.
 """
 
@@ -102,6 +106,30 @@ def main() -> None:
             f"{1000 * s['body_error_m_mean']:>8.1f} {s['effort_peak_ratio_max']:>8.2f} "
             f"{s['residual_force_ratio_mean']:>6.3f}"
         )
+
+    print()
+    print("stability, standing still 2 s at 2 ms steps")
+    head = (
+        f"{'robot':<6} {'integrator':<13} {'armature':<9} {'fell':>5} {'z ptp mm':>9} "
+        f"{'berr mm':>8}"
+    )
+    print(head)
+    print("-" * len(head))
+    g1 = robot(ROBOTS / "unitree_g1" / "g1.xml")
+    go1, q_go1, _ = go1_stand(2.0)
+    for name, m, q in (
+        ("G1", g1, np.repeat(lower_to_floor(g1, g1.qpos0), 60, axis=0)),
+        ("Go1", go1, q_go1),
+    ):
+        for integrator in ("implicitfast", "euler"):
+            for ratio in (100.0, None):
+                opts = SimulateOptions(check=False, integrator=integrator, armature_ratio=ratio)
+                r = simulate(m, q, 30.0, opts)
+                ptp = 1000 * float(np.ptp(r.qpos[9:, 2]))
+                print(
+                    f"{name:<6} {integrator:<13} {'100' if ratio else 'none':<9} "
+                    f"{r.fell!s:>5} {ptp:>9.1f} {1000 * r.body_error.max():>8.1f}"
+                )
 
 
 if __name__ == "__main__":
