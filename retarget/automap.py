@@ -30,9 +30,9 @@ Joints of a limb
     toe of a robot foot is the front of its collision geometry at sole height.
 Quadrupeds
     Hips are the legs' top points (scapula and pelvis tops sit at trunk height, as a
-    robot's hips do), feet the lowest points. Knees are mapped only when the source and
-    robot knees bend the same way (a horse's hind stifle points forward, a Go1's knee
-    backward: mapping it would fight the hips-and-feet solution).
+    robot's hips do), feet the lowest points; knees are left to the robot (an animal's
+    three-segment leg has no knee point a two-segment robot leg shares, and a robot's
+    one-sided knee range already decides which way it bends).
 
 Every decision is written as a comment into the TOML (``Mapping.notes``) so the file
 can be checked by eye and edited.
@@ -705,14 +705,6 @@ def _sole_front(m: mujoco.MjModel, d: mujoco.MjData, geoms: list[int], forward: 
 # --------------------------------------------------------------------------- proposal
 
 
-def _bend(hip: Array, knee: Array, foot: Array, forward: Array) -> float:
-    """Signed forward offset of the knee from the hip–foot line (m)."""
-    h2f = foot - hip
-    n = float(np.dot(h2f, h2f))
-    t = float(np.dot(knee - hip, h2f)) / n if n > 1e-12 else 0.0
-    return float(np.dot(knee - (hip + t * h2f), forward))
-
-
 def propose_mapping(
     source_skeleton: Any,
     robot_model: mujoco.MjModel,
@@ -759,7 +751,9 @@ def propose_mapping(
     points: list[PointMap] = []
     feet: list[Foot] = []
 
-    def add(src: int, body: int, off: Array, pw: float, ow: float, limb: str) -> None:
+    def add(
+        src: int, body: int, off: Array, pw: float, ow: float, limb: str, seg: str = "scaled"
+    ) -> None:
         points.append(
             PointMap(
                 name[src],
@@ -769,6 +763,7 @@ def propose_mapping(
                 ow,
                 np.round(np.asarray(off, dtype=np.float64), 5),
                 limb,
+                seg,
             )
         )
 
@@ -798,31 +793,16 @@ def propose_mapping(
         used.add(i)
         sl = s_legs[i]
         tag = f"{rl.end}_{rl.side}" if quad else rl.side
-        hips_limb = f"{rl.end}_hips" if quad else "hips"
         leg_limb = f"{tag}_leg"
         hb, ho = rl.points["hip"]
-        add(sl.roles["hip"], hb, ho, 1.0, 0.0, hips_limb)
+        # Hips hang rigidly from the robot's pelvis/trunk: keep the robot's geometry.
+        add(sl.roles["hip"], hb, ho, 1.0, 0.0, "", "robot")
         desc = [f"hip {name[sl.roles['hip']]}"]
         if quad:
-            knee_ok = False
-            if "knee" in sl.roles and "knee" in rl.world:
-                bs = _bend(
-                    tree.pos[sl.roles["hip"]],
-                    tree.pos[sl.roles["knee"]],
-                    tree.pos[sl.roles["foot"]],
-                    tree.forward,
-                )
-                br = _bend(rl.world["hip"], rl.world["knee"], rl.world["foot"], fwd_r)
-                knee_ok = bs * br > 0
+            # Hips and feet only (as in Peng et al. 2020's animal-to-quadruped maps): a
+            # robot's one-sided knee range settles the knee, and an animal's three-segment
+            # leg has no knee point a two-segment robot leg could share.
             fb, fo = rl.points["foot"]
-            if knee_ok:
-                kb, ko = rl.points["knee"]
-                add(sl.roles["knee"], kb, ko, 0.3, 0.0, leg_limb)
-                desc.append(f"knee {name[sl.roles['knee']]}")
-            else:
-                notes.append(
-                    f"{tag} knee left out: source and robot knees bend opposite ways at rest"
-                )
             add(sl.roles["foot"], fb, fo, 1.0, 0.0, leg_limb)
             desc.append(f"foot {name[sl.roles['foot']]}")
         else:
@@ -855,13 +835,13 @@ def propose_mapping(
                 if sa is not None or ra is not None:
                     notes.append(f"{side} arm found on one side only: unmapped")
                 continue
-            for role, pw, limb in (
-                ("shoulder", 0.5, "shoulders"),
-                ("elbow", 0.7, f"{side}_arm"),
-                ("wrist", 1.0, f"{side}_arm"),
+            for role, pw, limb, seg in (
+                ("shoulder", 0.5, "", "robot"),  # rigid on the chest, like the hips
+                ("elbow", 0.7, f"{side}_arm", "scaled"),
+                ("wrist", 1.0, f"{side}_arm", "scaled"),
             ):
                 b, off = ra[role]
-                add(sa[role], b, off, pw, 0.0, limb)
+                add(sa[role], b, off, pw, 0.0, limb, seg)
             notes.append(
                 f"{side} arm: shoulder {name[sa['shoulder']]}, elbow {name[sa['elbow']]}, "
                 f"wrist {name[sa['wrist']]}"

@@ -43,6 +43,7 @@ File format (``format = "act-phys retarget map 1"``)
     orientation_weight = 0.0
     offset = [0.0, 0.0, 0.0]                 # m, in the robot body's (site's) frame
     limb = "left_leg"
+    segment = "scaled"   # or "robot": keep the robot's own offset from the parent point
 
 Axis strings are ``"+X"``, ``"-X"``, ``"+Y"``, ``"-Y"``, ``"+Z"`` or ``"-Z"`` (the sign
 may be omitted). Unknown keys are errors (a misspelt weight must not be silently
@@ -159,8 +160,14 @@ class PointMap:
         body's (or site's) frame.
     limb : str
         Name of the limb whose length factor scales the segment from this point's
-        nearest mapped source ancestor to it (:mod:`retarget.scale`); ``""`` means
-        uniform scale only.
+        mapped parent to it (:mod:`retarget.scale`); ``""`` means uniform scale only.
+    segment : {"scaled", "robot"}
+        How the target is placed from the mapped parent's target: ``"scaled"`` — the
+        source's segment times ``uniform · f_limb`` (limb bones: keeps the source's
+        directions); ``"robot"`` — the robot's own offset from the parent point at its
+        reference pose, turned by the parent source joint's rotation (attachments on a
+        rigid trunk — hips, shoulders — where the robot's geometry cannot follow the
+        source's).
     """
 
     source: str
@@ -170,6 +177,7 @@ class PointMap:
     orientation_weight: float = 0.0
     offset: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
     limb: str = ""
+    segment: str = "scaled"
 
     def __post_init__(self) -> None:
         _name(self.source, "point.source")
@@ -190,6 +198,10 @@ class PointMap:
         object.__setattr__(self, "offset", off)
         if not isinstance(self.limb, str):
             raise MappingError(f"point {self.source!r}: limb must be a string")
+        if self.segment not in ("scaled", "robot"):
+            raise MappingError(
+                f"point {self.source!r}: segment must be 'scaled' or 'robot', got {self.segment!r}"
+            )
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, PointMap):
@@ -202,6 +214,7 @@ class PointMap:
             and self.orientation_weight == other.orientation_weight
             and np.array_equal(self.offset, other.offset)
             and self.limb == other.limb
+            and self.segment == other.segment
         )
 
     __hash__ = None  # type: ignore[assignment]
@@ -489,6 +502,7 @@ class Mapping:
                 "orientation_weight": p.orientation_weight,
                 "offset": [float(x) for x in p.offset],
                 "limb": p.limb,
+                "segment": p.segment,
             }
             for p in self.points
         ]
@@ -539,6 +553,7 @@ _POINT_KEYS = {
     "orientation_weight",
     "offset",
     "limb",
+    "segment",
 }
 
 
@@ -697,6 +712,7 @@ def _from_dict(data: AbcMapping[str, Any], path: Any, text: str | None) -> Mappi
                 orientation_weight=p.get("orientation_weight", 0.0),
                 offset=off,
                 limb=p.get("limb", ""),
+                segment=p.get("segment", "scaled"),
             )
         )
     notes = data.get("notes", [])

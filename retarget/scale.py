@@ -379,6 +379,13 @@ class ScaleFit:
         The robot's reference pose.
     robot_ref : (P, 3) float
         Robot points at the reference pose (m, world).
+    robot_rel : (P, 3) float
+        Each point's offset from its mapped parent at the reference pose, in the parent
+        point's body frame (m; for ``segment = "robot"``).
+    calibration : (P, 3, 3) float
+        ``C_k`` with ``R · R_source_rest_k · C_k = R_body_k`` at the reference pose: turns a
+        source joint's world rotation into its robot body's (the rest pose and the
+        reference pose are taken to correspond).
     """
 
     rotation: Array
@@ -393,6 +400,8 @@ class ScaleFit:
     leg_robot: float | None
     qpos_ref: Array
     robot_ref: Array
+    robot_rel: Array
+    calibration: Array
     notes: tuple[str, ...] = field(default=())
 
     def factor(self, mapping: Mapping) -> Array:
@@ -487,7 +496,11 @@ def fit_scale(
     limbs: dict[str, float] = {}
     overrides = mapping.scale.limb_overrides
     for limb in mapping.limbs:
-        ks = [k for k, p in enumerate(mapping.points) if p.limb == limb and par[k] >= 0]
+        ks = [
+            k
+            for k, p in enumerate(mapping.points)
+            if p.limb == limb and par[k] >= 0 and p.segment == "scaled"
+        ]
         if limb in overrides:
             limbs[limb] = overrides[limb]
         elif mapping.scale.limbs == "none" or not ks:
@@ -500,6 +513,14 @@ def fit_scale(
     w = np.array([max(p.position_weight, 1e-3) for p in mapping.points])
     R, how = alignment_rotation(mapping, source_rest, robot_ref, w)
     notes.append(f"alignment {how}")
+    # -- robot segments and orientation calibration
+    R_body = d.xmat[pts.bodies].reshape(P, 3, 3)
+    rel = np.zeros((P, 3))
+    for k in range(P):
+        if par[k] >= 0:
+            rel[k] = R_body[par[k]].T @ (robot_ref[k] - robot_ref[par[k]])
+    R_rest = rest_rotations_world(skeleton, [p.source for p in mapping.points])
+    calib = np.einsum("pji,pjk->pik", R @ R_rest, R_body)
     return ScaleFit(
         rotation=R,
         alignment=how,
@@ -513,6 +534,8 @@ def fit_scale(
         leg_robot=leg_r,
         qpos_ref=q_ref,
         robot_ref=robot_ref,
+        robot_rel=rel,
+        calibration=calib,
         notes=tuple(notes),
     )
 
@@ -539,17 +562,28 @@ def _foot_points(mapping: Mapping, model: mujoco.MjModel, pts: Any) -> list[int]
 # --------------------------------------------------------------------------- targets
 
 
-def compose_targets(fit: ScaleFit, mapping: Mapping, source_positions: Array) -> Array:
+def compose_targets(
+    fit: ScaleFit,
+    mapping: Mapping,
+    source_positions: Array,
+    source_rotations: Array | None = None,
+) -> Array:
     """Robot-world targets ``(T, P, 3)`` from source point positions ``(T, P, 3)``.
 
     ``source_positions`` are in the source world with its floor at height 0 along the
     source up axis (the caller subtracts the floor). The root point goes to
     ``s · R p``; every other point to its parent's target plus
-    ``s · f_limb · R (p − p_parent)``.
+    ``s · f_limb · R (p − p_parent)`` (``segment = "scaled"``) or plus
+    ``R · R_src_parent(t) · C_parent · rel`` (``segment = "robot"``: the robot's own
+    offset, turned as the parent's source joint turns), which needs
+    ``source_rotations (T, P, 3, 3)``, the world rotation of each point's source joint.
     """
     X = np.asarray(source_positions, dtype=np.float64)
     if X.ndim != 3 or X.shape[1:] != (len(mapping.points), 3):
         raise InputError(f"source positions must be (T, {len(mapping.points)}, 3), got {X.shape}")
+    robot_seg = [k for k, p in enumerate(mapping.points) if p.segment == "robot"]
+    if robot_seg and source_rotations is None:
+        raise InputError("points with segment = 'robot' need the source joint rotations")
     Xr = X @ fit.rotation.T
     fac = fit.factor(mapping)
     out = np.empty_like(Xr)
@@ -558,6 +592,10 @@ def compose_targets(fit: ScaleFit, mapping: Mapping, source_positions: Array) ->
         p = int(fit.parents[k])
         if p < 0:
             out[:, k] = fit.uniform * Xr[:, k]
+        elif mapping.points[k].segment == "robot":
+            assert source_rotations is not None
+            R_par = fit.rotation @ source_rotations[:, p] @ fit.calibration[p]  # (T, 3, 3)
+            out[:, k] = out[:, p] + R_par @ fit.robot_rel[k]
         else:
             out[:, k] = out[:, p] + fac[k] * (Xr[:, k] - Xr[:, p])
     return out

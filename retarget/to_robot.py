@@ -40,6 +40,7 @@ Pipeline
 
 from __future__ import annotations
 
+import itertools
 import time
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -60,7 +61,6 @@ from retarget.scale import (
     compose_targets,
     fit_scale,
     geom_lowest_z,
-    rest_rotations_world,
     source_floor,
     source_point_index,
     source_rotations_world,
@@ -202,28 +202,6 @@ class SourceContacts:
     feet: NDArray[np.bool_]
 
 
-def _clean_phases(c: NDArray[np.bool_], n: int) -> NDArray[np.bool_]:
-    """Close gaps of at most ``n`` frames, then drop phases of at most ``n`` frames."""
-    if n <= 0 or len(c) < 3:
-        return c
-    out = c.copy()
-    for val in (False, True):  # gaps first (False runs inside contact), then blips
-        i = 0
-        T = len(out)
-        while i < T:
-            if out[i] == val:
-                j = i
-                while j < T and out[j] == val:
-                    j += 1
-                inside = i > 0 and j < T
-                if (j - i) <= n and (inside or val):
-                    out[i:j] = not val
-                i = j
-            else:
-                i += 1
-    return out
-
-
 def source_contacts(
     positions: Array,
     fps: float,
@@ -235,24 +213,54 @@ def source_contacts(
 ) -> NDArray[np.bool_]:
     """Contact flags ``(T, K)`` of source points ``positions (T, K, 3)`` (Z up, m).
 
-    A point is down when it is within ``height_rel · scale`` of its own 5th-percentile
-    height and moves horizontally slower than ``speed_rel · scale`` per second;
-    phases and gaps of at most ``min_phase`` seconds are dropped and closed.
+    A point is down while it stays within ``height_rel · scale`` of its own
+    5th-percentile height (gaps of at most ``min_phase`` seconds closed). Each such
+    phase is then trimmed at both ends while the point moves horizontally faster than
+    ``speed_rel · scale`` per second (arriving and leaving feet), and phases left no
+    longer than ``min_phase`` are dropped. The interior of a phase is kept even where
+    the point slides: an animated stance foot that shuffles is still a stance foot, and
+    the foot lock of :func:`prepare` then holds it still.
     """
     X = np.asarray(positions, dtype=np.float64)
-    T = X.shape[0]
+    T, K = X.shape[0], X.shape[1]
     if T == 0:
-        return np.zeros((0, X.shape[1]), dtype=bool)
+        return np.zeros((0, K), dtype=bool)
     low = np.percentile(X[..., 2], 5.0, axis=0)
     near = X[..., 2] - low[None] <= height_rel * scale
     if T > 1:
         v = np.gradient(X[..., :2], 1.0 / fps, axis=0)
-        slow = np.linalg.norm(v, axis=-1) <= speed_rel * scale
+        fast = np.linalg.norm(v, axis=-1) > speed_rel * scale
     else:
-        slow = np.ones_like(near)
-    c = near & slow
+        fast = np.zeros_like(near)
     n = round(min_phase * fps)
-    return np.stack([_clean_phases(c[:, k], n) for k in range(c.shape[1])], axis=1)
+    out = np.zeros((T, K), dtype=bool)
+    for k in range(K):
+        c = _close_gaps(near[:, k], n)
+        for a, e in _runs(c):
+            while a < e and fast[a, k]:
+                a += 1
+            while e > a and fast[e - 1, k]:
+                e -= 1
+            if e - a > n:
+                out[a:e, k] = True
+    return out
+
+
+def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
+    """(start, stop) of every run of True."""
+    m = np.concatenate(([False], np.asarray(mask, bool), [False])).astype(np.int8)
+    d = np.diff(m)
+    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(), strict=True))
+
+
+def _close_gaps(mask: NDArray[np.bool_], n: int) -> NDArray[np.bool_]:
+    """Fill runs of False of at most ``n`` frames that lie between two runs of True."""
+    out = np.asarray(mask, bool).copy()
+    runs = _runs(out)
+    for (_, e0), (a1, _) in itertools.pairwise(runs):
+        if a1 - e0 <= n:
+            out[e0:a1] = True
+    return out
 
 
 # --------------------------------------------------------------------------- problem
@@ -403,7 +411,8 @@ def prepare(
     feet_z = feet_z + shift[:, :1]
 
     # -- targets
-    targets = compose_targets(fit, mapping, X)
+    R_pts = source_rotations_world(fk[0], sk, [p.source for p in mapping.points])
+    targets = compose_targets(fit, mapping, X, R_pts)
 
     # -- foot points: map points on a foot body (or below it), their standing heights
     pts = mapping.robot_points(model)
@@ -415,10 +424,13 @@ def prepare(
     d.qpos[:] = fit.qpos_ref
     mujoco.mj_kinematics(model, d)
     geoms = collision_geoms(model)
+    # A foot point is on the foot body (or below it) and follows one of the foot's
+    # source contact points (a quadruped's knee on its calf is not one).
     point_foot = np.full(P, -1, np.int64)
     for k in range(P):
         for fi, fb in enumerate(foot_bodies):
-            if _body_depth_below(model, int(pts.bodies[k]), int(fb)) is not None:
+            below = _body_depth_below(model, int(pts.bodies[k]), int(fb)) is not None
+            if below and mapping.points[k].source in mapping.feet[fi].source:
                 point_foot[k] = fi
     standing = np.full(P, np.nan)
     for fi, fb in enumerate(foot_bodies):
@@ -477,19 +489,9 @@ def prepare(
     # -- foot lock: pin targets through each contact phase of each foot point
     if opt.foot_lock:
         for i, k in enumerate(fidx):
-            c = c_pts[:, i]
-            t = 0
-            T = len(c)
-            while t < T:
-                if not c[t]:
-                    t += 1
-                    continue
-                e = t
-                while e < T and c[e]:
-                    e += 1
-                targets[t:e, k, :2] = np.median(targets[t:e, k, :2], axis=0)
-                targets[t:e, k, 2] = standing[k]
-                t = e
+            for a, e in _runs(c_pts[:, i]):
+                targets[a:e, k, :2] = np.median(targets[a:e, k, :2], axis=0)
+                targets[a:e, k, 2] = standing[k]
     # Nothing below the floor, in any frame.
     floor_min = np.where(point_foot >= 0, standing, 0.0)
     targets[..., 2] = np.maximum(targets[..., 2], np.where(np.isnan(floor_min), 0.0, floor_min))
@@ -501,16 +503,10 @@ def prepare(
     helper_bodies, helper_local, helper_names, helper_w = [], [], [], []
     helper_t = []
     if o_idx:
-        names = [mapping.points[k].source for k in o_idx]
-        R_src = source_rotations_world(fk[0], sk, names)  # (T, K, 3, 3)
-        R_rest = rest_rotations_world(sk, names)  # (K, 3, 3)
-        d_ref = d  # kinematics at the reference pose (above)
-        for j, k in enumerate(o_idx):
+        for k in o_idx:
             b = int(pts.bodies[k])
-            R_body = d_ref.xmat[b].reshape(3, 3)
-            # Calibration: at rest the source frame (aligned) maps onto the robot body.
-            C = (R @ R_rest[j]).T @ R_body
-            R_t = R @ R_src[:, j] @ C  # (T, 3, 3) robot-world body orientation targets
+            # At rest the (aligned) source frame maps onto the robot body's frame.
+            R_t = R @ R_pts[:, k] @ fit.calibration[k]  # (T, 3, 3) body orientation targets
             w = mapping.points[k].orientation_weight / (4.0 * a * a)
             for axis in range(3):
                 for sgn in (1.0, -1.0):
@@ -536,14 +532,8 @@ def prepare(
     ra = _root_adr(model)
     if ra is not None:
         k = fit.root
-        if o_idx and k in o_idx:
-            j = o_idx.index(k)
-            b = int(pts.bodies[k])
-            C = (R @ rest_rotations_world(sk, [mapping.points[k].source])[0]).T @ d.xmat[b].reshape(
-                3, 3
-            )
-            R_root = R @ source_rotations_world(fk[0], sk, [mapping.points[k].source])[:, 0] @ C
-            del j
+        if k in o_idx:
+            R_root = R @ R_pts[:, k] @ fit.calibration[k]
         else:
             R_root = np.broadcast_to(np.eye(3), (motion.num_frames, 3, 3))
         q0[:, ra + 3 : ra + 7] = matrix_to_quat(R_root)
