@@ -23,6 +23,8 @@ Ground-truth preparation (stated, because the raw clips are not physically clean
 3. **Length.** A cyclic clip (last pose within 1.5 median frame steps of the first) is
    played three times so the injected ranges have ramps and a plateau.
 
+Every artifact ramps in and out over 0.1 s (3 frames at 30 fps, 12 at 120 fps).
+
 Scoring. ``P`` are the labelled frames whose injected magnitude exceeds the check's own
 tolerance for that family (a 1 mm penetration is not expected to be reported by a check
 whose tolerance is 1 % of scale); labelled frames below it are "don't care" and count
@@ -390,6 +392,7 @@ def run_clip(clip: Clip) -> tuple[list[dict], list[str]]:
     notes: list[str] = []
     clean = act_phys.check(clip.model, clip.qpos.copy(), clip.fps)
     T = len(clip.qpos)
+    ramp = max(3, round(0.1 * clip.fps))  # 0.1 s: 3 frames at 30 fps, 12 at 120 fps
     sp = clean.families["self_penetration"].details["worst_pairs"][:2]
     gw = clean.families["ground"].details["worst_bodies"][:2]
     notes.append(
@@ -417,14 +420,14 @@ def run_clip(clip: Clip) -> tuple[list[dict], list[str]]:
             a, b = probe.labels.details["phase"]
             b = min(b, a + max(round(0.3 * clip.fps), MIN_SKATE))
             v = opt.absolute("skate_speed", clip.scale)
-            e = envelope(T, a, b, 3)[a:b]
+            e = envelope(T, a, b, ramp)[a:b]
             kw.update(
-                magnitude=3.0 * v * e.max() * e.sum() / clip.fps / e.max(),
+                magnitude=3.0 * v * e.sum() / clip.fps,
                 body=probe.labels.details["body"],
                 frames=(a, b),
             )
         try:
-            out = inject(clip.model, clip.qpos, clip.fps, art, seed=0, **kw)
+            out = inject(clip.model, clip.qpos, clip.fps, art, seed=0, ramp=ramp, **kw)
         except ActPhysError as exc:
             notes.append(f"{clip.name} {art}: not injected ({type(exc).__name__}: {exc})"[:300])
             continue
