@@ -1016,65 +1016,64 @@ def simulate(
     res_f = np.zeros(T)
     res_t = np.zeros(T)
 
-    qr = np.empty(model.nq)
-    qr_next = np.empty(model.nq)
     err = np.empty(model.nv)
     rot_err = np.empty(3)
     R_ref = np.empty(9)
     cforce = np.empty(6)
     cubic = options.interpolation == "cubic"
-    step_frac = 1.0 / n  # one simulation step, as a fraction of a frame
 
-    def ref_pos(k: int, a: float, out: NDArray) -> None:
-        """Reference configuration at t_k + a/fps into ``out``."""
-        out[:] = q_ref[k]
-        if a <= 0:
-            return
+    # The reference over one frame interval, planned once per frame at the sub-step
+    # fractions a = j/n: positions for j = 0..n+1 (the stable PD looks one step ahead),
+    # velocities where the damped velocity is centred — half a step ahead for the
+    # implicit end-of-step velocity, half a step back for Euler's mean velocity of the
+    # step before (else the damping alone leaves an O(dt) lag) — velocities at a for the
+    # residual, and the feed-forward.
+    a_pos = np.arange(n + 2) / n
+    a_vel = a_pos[: n + 1] + (0.5 if spd else -0.5) / n
+    a_now = a_pos[: n + 1]
+
+    def pos_basis(a: NDArray) -> NDArray:
+        """(len(a), 3) weights of v_{k+½}, q̇_k, q̇_{k+1} in the tangent offset × fps."""
         if cubic:
-            # Cubic Hermite in the tangent space at q_k: through q_k and q_{k+1} with the
-            # frame velocities as tangents (C¹ across frames; its acceleration is linear
-            # over the interval, as the interpolated feed-forward is).
-            k1 = min(k + 1, T - 1)
-            a2, a3 = a * a, a * a * a
-            delta = (
-                (3 * a2 - 2 * a3) * vmid[k]
-                + (a3 - 2 * a2 + a) * qvel_ref[k]
-                + (a3 - a2) * qvel_ref[k1]
-            )
-            mujoco.mj_integratePos(m, out, delta, 1.0 / fps)
-        else:
-            mujoco.mj_integratePos(m, out, vmid[k], a / fps)
+            # Cubic Hermite in the tangent space at q_k through q_k and q_{k+1} with the
+            # frame velocities as tangents.
+            return np.stack((3 * a**2 - 2 * a**3, a**3 - 2 * a**2 + a, a**3 - a**2), axis=1)
+        return np.stack((a, 0 * a, 0 * a), axis=1)
 
-    def ref_vel(k: int, a: float) -> NDArray:
-        """Reference velocity at t_k + a/fps (the derivative of :func:`ref_pos`)."""
+    def vel_basis(a: NDArray) -> NDArray:
+        """(len(a), 3) weights of v_{k+½}, q̇_k, q̇_{k+1} in the reference velocity."""
+        if cubic:
+            return np.stack((6 * a - 6 * a**2, 3 * a**2 - 4 * a + 1, 3 * a**2 - 2 * a), axis=1)
+        return np.stack((0 * a, 1 - a, a), axis=1)
+
+    Wp, Wv, Wn = pos_basis(a_pos), vel_basis(a_vel), vel_basis(a_now)
+    grid_q = np.empty((n + 2, model.nq))
+
+    def plan(k: int) -> tuple[NDArray, NDArray, NDArray]:
+        """Reference velocities (damping), velocities (now) and feed-forward of interval
+        k; fills ``grid_q``."""
         k1 = min(k + 1, T - 1)
-        if cubic:
-            return (
-                (6 * a - 6 * a * a) * vmid[k]
-                + (3 * a * a - 4 * a + 1) * qvel_ref[k]
-                + (3 * a * a - 2 * a) * qvel_ref[k1]
-            )
-        return (1.0 - a) * qvel_ref[k] + a * qvel_ref[k1]
+        basis = np.stack((vmid[k], qvel_ref[k], qvel_ref[k1]))
+        delta = Wp @ basis
+        for j in range(n + 2):
+            grid_q[j] = q_ref[k]
+            mujoco.mj_integratePos(m, grid_q[j], delta[j], 1.0 / fps)
+        ff = (1.0 - a_now)[:, None] * tau_ff[k] + a_now[:, None] * tau_ff[k1]
+        return Wv @ basis, Wn @ basis, ff
 
-    def servo(k: int, a: float, ff: NDArray) -> tuple[NDArray, NDArray]:
-        """The tuned channels' (applied, total) forces for time t_k + a/fps."""
+    def servo(j: int, vr: NDArray, ff: NDArray) -> tuple[NDArray, NDArray]:
+        """The tuned channels' (applied, total) forces at sub-step j of the interval."""
         v = d.qvel[sdofs]
         if spd:
             # Stable PD (Tan, Liu & Turk 2011): the spring acts on the position predicted
             # one step ahead, τ = kp (q_ref(t+h) − q − h q̇⁺) + kd (q̇_ref − q̇⁺) + τ_ff,
             # with q̇⁺ the end-of-step velocity. MuJoCo's implicit joint damping
-            # (kd + h kp) supplies −(kd + h kp) q̇⁺; the rest is applied explicitly. q̇⁺
-            # is centred half a step ahead: that is where the reference velocity is taken.
-            ref_pos(k, a + step_frac, qr_next)
-            mujoco.mj_differentiatePos(m, err, 1.0, d.qpos, qr_next)
-            vr = ref_vel(k, a + 0.5 * step_frac)
+            # (kd + h kp) supplies −(kd + h kp) q̇⁺; the rest is applied explicitly.
+            mujoco.mj_differentiatePos(m, err, 1.0, d.qpos, grid_q[j + 1])
             applied = kp_s * err[sdofs] + kd_s * vr[sdofs] + ff[sdofs]
             implicit_now = damp_s * v
         else:
-            # Explicit PD. MuJoCo's Euler velocity is the mean over the step just taken,
-            # centred half a step back: compare with the reference velocity there.
-            mujoco.mj_differentiatePos(m, err, 1.0, d.qpos, qr)
-            vr = ref_vel(k, a - 0.5 * step_frac)
+            mujoco.mj_differentiatePos(m, err, 1.0, d.qpos, grid_q[j])
             applied = kp_s * err[sdofs] + kd_s * (vr[sdofs] - v) + ff[sdofs]
             implicit_now = np.zeros_like(v)
         if P is not None:
@@ -1082,26 +1081,24 @@ def simulate(
         total = applied - implicit_now  # at the step's start velocity
         if options.clip_torque:
             over = np.abs(total) > ch_budget
-            if np.any(over):
+            if over.any():
                 total = np.clip(total, -ch_budget, ch_budget)
                 # Saturated: apply the clipped force outright (cancel the implicit part).
                 applied = np.where(over, total + implicit_now, applied)
         return applied, total
 
-    def control_step(k: int, a: float) -> tuple[NDArray, float, float]:
-        """Set the controls for time t_k + a/fps; returns the tuned channels' total
-        force and the residual's use."""
-        k1 = min(k + 1, T - 1)
-        ref_pos(k, a, qr)
-        ff = (1.0 - a) * tau_ff[k] + a * tau_ff[k1]
-        applied, total = servo(k, a, ff)
+    def control_step(k: int, j: int, refs: tuple) -> tuple[NDArray, float, float]:
+        """Set the controls at sub-step j of interval k (time t_k + j/(n fps)); returns
+        the tuned channels' total force and the residual's use."""
+        v_damp, v_now, ff = refs
+        applied, total = servo(j, v_damp[j], ff[j])
         if act is None:
             d.qfrc_applied[sdofs] = applied
         else:
             d.ctrl[motors] = applied / act.gain[motors]
             if len(servo_ids):
                 # ctrl that makes a servo's force f_ff + kp (L_ref − L) + kv (L̇_ref − L̇).
-                sv = servo_ids
+                a, k1, sv = j / n, min(k + 1, T - 1), servo_ids
                 Lr = (1.0 - a) * L_ref[k, sv] + a * L_ref[k1, sv]
                 Ldr = (1.0 - a) * Ld_ref[k, sv] + a * Ld_ref[k1, sv]
                 fr = (1.0 - a) * f_ff[k, sv] + a * f_ff[k1, sv]
@@ -1111,7 +1108,7 @@ def simulate(
                 d.ctrl[sv] = np.where(lim, np.clip(ctrl, lo, hi), ctrl)
         fr_use = tr_use = 0.0
         if budget_res > 0 and root is not None:
-            fr_use, tr_use = residual(qr, ref_vel(k, a))
+            fr_use, tr_use = residual(grid_q[j], v_now[j])
         return total, fr_use, tr_use
 
     def residual(qr: NDArray, vr: NDArray) -> tuple[float, float]:
@@ -1177,16 +1174,16 @@ def simulate(
     t0 = time.perf_counter()
     for k in range(T):
         last = k == T - 1
+        # The last frame is the end (j = n) of the last interval.
+        kk, j0 = (T - 2, n) if last and T >= 2 else (k, 0)
+        refs = plan(kk)
         for s in range(1 if last else n):
             # step1: positions and velocities (kinematics, contacts, actuator lengths);
             # then the controls; step2: forces, constraint solve, integration.
             mujoco.mj_step1(m, d)
             if s == 0:
                 q0, v0 = d.qpos.copy(), d.qvel.copy()
-            if last and T >= 2:
-                total, fu, tu = control_step(T - 2, 1.0)  # the end of the last interval
-            else:
-                total, fu, tu = control_step(k, s / n)
+            total, fu, tu = control_step(kk, j0 + s, refs)
             if last:
                 mujoco.mj_forward(m, d)
             else:
