@@ -1,0 +1,863 @@
+"""Constraints of the trajectory optimiser (:mod:`retarget.optimize`).
+
+:class:`ContactConstraint`
+    The contact schedule (:class:`ContactSchedule`, detected on the input by
+    :meth:`ContactSchedule.detect` or given): during a contact phase a body's contact
+    point does not slide and its lowest geometry is at the floor. Equalities: the
+    horizontal position of the phase's contact point (a body-fixed point: the lowest
+    point of the body at the middle of the phase) equals the phase's anchor, and the
+    lowest geometry point of the body is at floor height.
+:class:`FloorConstraint`
+    No geometry below the floor in any frame: every capsule end and sphere centre
+    minus its radius, box corner and mesh hull vertex is at ``z >= floor``.
+:class:`JointLimits`
+    Hinge and slide ranges (box bounds in the tangent coordinates, exact) and ball
+    cones (the rotation angle, linearised), plus exact projection after every step.
+:class:`SelfCollision`
+    For the body pairs MuJoCo's collision detection finds within ``margin`` of each
+    other in the current iterate (contype/conaffinity, parent-child filtering and
+    ``<exclude>`` are MuJoCo's), the signed distance along the contact normal stays at
+    least ``clearance``. Detection runs again at every linearisation, so pairs are added
+    as the iterate moves (the outer active-set loop); a pair's multiplier is carried
+    as long as it is detected.
+:class:`VelocityLimits`
+    Hinge and slide speeds bounded (robots).
+
+Values are in m (points, distances) or rad (angles); each constraint's ``scale`` is
+its tolerance unit (:class:`retarget.optimize.Constraint`).
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from act_phys.errors import InputError
+from act_phys.rotations import axis_angle_to_quat, quat_to_axis_angle
+from retarget.optimize import Constraint, Frames, PointRowSpec, Rows, jr_inv
+
+__all__ = [
+    "ContactConstraint",
+    "ContactOptions",
+    "ContactSchedule",
+    "FloorConstraint",
+    "GeometryPoints",
+    "JointLimits",
+    "SelfCollision",
+    "VelocityLimits",
+]
+
+Array = NDArray[np.float64]
+_G = mujoco.mjtGeom
+_J = mujoco.mjtJoint
+
+
+# =========================================================================== geometry
+
+
+@dataclass(frozen=True, eq=False)
+class GeometryPoints:
+    """Body-fixed points whose ``z − radius`` bounds each geom from below.
+
+    Capsules: the two segment ends with the radius (exact: a capsule's lowest point is
+    an end's minus its radius); spheres: the centre; cylinders: the two end centres
+    with the radius (conservative); boxes: the 8 corners; ellipsoids: the 6 axis tips;
+    meshes: the convex-hull vertices. Only the collision geoms of moving bodies (all
+    geoms of a body without collision geoms).
+
+    Attributes
+    ----------
+    body : (G,) int, local : (G, 3) m, radius : (G,) m, geom : (G,) int
+    """
+
+    body: NDArray[np.int64]
+    local: Array
+    radius: Array
+    geom: NDArray[np.int64]
+
+    def __len__(self) -> int:
+        return int(self.body.shape[0])
+
+    @classmethod
+    def from_model(cls, model: mujoco.MjModel, bodies: ArrayLike | None = None) -> GeometryPoints:
+        from act_phys.checks.contact import body_geoms, physical_bodies
+
+        ids = physical_bodies(model) if bodies is None else np.asarray(bodies, np.int64)
+        B, L, R, Gs = [], [], [], []
+        for b in ids:
+            for g in body_geoms(model, int(b)):
+                t = int(model.geom_type[g])
+                Rg = np.empty(9)
+                mujoco.mju_quat2Mat(Rg, model.geom_quat[g])
+                Rg = Rg.reshape(3, 3)
+                c, s = model.geom_pos[g], model.geom_size[g]
+                if t in (_G.mjGEOM_CAPSULE, _G.mjGEOM_CYLINDER):
+                    pts = [c - s[1] * Rg[:, 2], c + s[1] * Rg[:, 2]]
+                    r = float(s[0])
+                elif t == _G.mjGEOM_SPHERE:
+                    pts, r = [c.copy()], float(s[0])
+                elif t == _G.mjGEOM_BOX:
+                    sg = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)])
+                    pts, r = list(c + (sg * s) @ Rg.T), 0.0
+                elif t == _G.mjGEOM_ELLIPSOID:
+                    pts = [c + sgn * s[a] * Rg[:, a] for a in range(3) for sgn in (-1, 1)]
+                    r = 0.0
+                elif t == _G.mjGEOM_MESH:
+                    from act_phys.checks.contact import _hull_vertices
+
+                    v = _hull_vertices(model, int(model.geom_dataid[g]))
+                    pts, r = list(c + v @ Rg.T), 0.0
+                else:
+                    continue
+                for p in pts:
+                    B.append(int(b))
+                    L.append(np.asarray(p, dtype=np.float64))
+                    R.append(r)
+                    Gs.append(int(g))
+        return cls(
+            np.asarray(B, np.int64),
+            np.asarray(L).reshape(-1, 3),
+            np.asarray(R, np.float64),
+            np.asarray(Gs, np.int64),
+        )
+
+    def lowest(self, fr: Frames) -> Array:
+        """(T, G) ``z − radius`` of every point, m."""
+        return fr.points(None, self.body, self.local)[..., 2] - self.radius
+
+
+# =========================================================================== contacts
+
+
+@dataclass(frozen=True)
+class ContactOptions:
+    """How :meth:`ContactSchedule.detect` finds contact phases.
+
+    Parameters
+    ----------
+    height_rel : a body is in contact when its lowest geometry is within this fraction
+        of the character's scale of the floor (default 0.03, the checks' contact height)
+    float_rel : when every contact body is above the floor but the lowest is within this
+        fraction of scale (0.1), heights are measured from that lowest body instead: a
+        character hovering over the floor (floating) keeps its contact schedule and is
+        pulled down; a real jump (feet higher than that) is left in the air
+    snap_rel : a phase whose mean height (over the floor, or over the lowest body when
+        floating) is within this fraction of scale (0.01) is put *at* the floor (its lowest
+        geometry held at floor height); a body hovering higher in its phase, as the ankle
+        above a planted paw often does, is kept from sliding but keeps its height
+    min_frames : shortest phase kept, frames
+    fill_gaps : gaps of at most this many frames inside a phase are closed
+    """
+
+    height_rel: float = 0.03
+    float_rel: float = 0.1
+    snap_rel: float = 0.01
+    min_frames: int = 3
+    fill_gaps: int = 1
+
+
+def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
+    m = np.concatenate(([False], mask, [False])).astype(np.int8)
+    d = np.diff(m)
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True))
+
+
+@dataclass(frozen=True, eq=False)
+class ContactSchedule:
+    """Which contact bodies touch the floor when, and where.
+
+    Attributes
+    ----------
+    bodies : (B,) body ids
+    in_contact : (T, B) bool
+    phase : (T, B) int, phase index (−1 outside contact)
+    local : (T, B, 3) the phase's contact point in the body's frame, m
+    anchor : (T, B, 3) its world target: the phase's horizontal position, z = floor
+    snap : (T, B) bool, in contact with the lowest geometry held at floor height
+    floor : floor height, m
+    group : (B,) int, contact bodies of one limb end (a body and its contact-body
+        ancestors or descendants, like an ankle above a paw) share a group: the snapped
+        height is the lowest geometry of the whole group, since either member may be
+        the one that touches
+    """
+
+    bodies: NDArray[np.int64]
+    in_contact: NDArray[np.bool_]
+    phase: NDArray[np.int64]
+    local: Array
+    anchor: Array
+    snap: NDArray[np.bool_] | None = None
+    floor: float = 0.0
+    names: tuple[str, ...] = field(default=())
+    group: NDArray[np.int64] | None = None
+
+    def __post_init__(self) -> None:
+        T, B = np.shape(self.in_contact)
+        grp = np.arange(B) if self.group is None else np.asarray(self.group, np.int64)
+        if grp.shape != (B,):
+            raise InputError(f"ContactSchedule.group must be ({B},), got {grp.shape}")
+        object.__setattr__(self, "group", grp)
+        for name, shape in (("phase", (T, B)), ("local", (T, B, 3)), ("anchor", (T, B, 3))):
+            if np.shape(getattr(self, name)) != shape:
+                raise InputError(
+                    f"ContactSchedule.{name} must be {shape}, got {np.shape(getattr(self, name))}"
+                )
+        if np.shape(self.bodies) != (B,):
+            raise InputError(f"ContactSchedule.bodies must be ({B},)")
+        snap = (
+            np.asarray(self.in_contact, bool) if self.snap is None else np.asarray(self.snap, bool)
+        )
+        if snap.shape != (T, B):
+            raise InputError(f"ContactSchedule.snap must be {(T, B)}, got {snap.shape}")
+        object.__setattr__(self, "snap", snap & np.asarray(self.in_contact, bool))
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.in_contact.shape[0])
+
+    def slice(self, start: int, stop: int) -> ContactSchedule:
+        s = slice(start, stop)
+        return ContactSchedule(
+            self.bodies,
+            self.in_contact[s],
+            self.phase[s],
+            self.local[s],
+            self.anchor[s],
+            self.floor,
+            self.names,
+        )
+
+    def phases(self) -> list[tuple[int, int, int]]:
+        """(body column, start, stop) of every phase."""
+        out = []
+        for b in range(self.in_contact.shape[1]):
+            out.extend((b, a, e) for a, e in _runs(self.in_contact[:, b]))
+        return out
+
+    def with_anchors_from(self, model: mujoco.MjModel, qpos: ArrayLike) -> ContactSchedule:
+        """The same phases and points with each anchor re-estimated as the phase mean of
+        the contact point's horizontal position along ``qpos``."""
+        from retarget.optimize import Sweep
+
+        fr = Sweep(model, threads=1)(np.asarray(qpos, dtype=np.float64), jac=False)
+        anchor = self.anchor.copy()
+        for b, a, e in self.phases():
+            x = fr.points(np.arange(a, e), np.full(e - a, self.bodies[b]), self.local[a:e, b])
+            anchor[a:e, b, :2] = x[:, :2].mean(axis=0)
+        return ContactSchedule(
+            self.bodies, self.in_contact, self.phase, self.local, anchor, self.floor, self.names
+        )
+
+    @classmethod
+    def detect(
+        cls,
+        model: mujoco.MjModel,
+        qpos: ArrayLike,
+        fps: float,
+        *,
+        bodies: list[str] | None = None,
+        floor: float = 0.0,
+        scale: float | None = None,
+        options: ContactOptions | None = None,
+    ) -> ContactSchedule:
+        """Contact phases of ``qpos`` by the checks' lowest-geometry height test.
+
+        Parameters
+        ----------
+        bodies : contact body names (default: :func:`act_phys.checks.contact.resolve_contact_bodies`)
+        floor : floor height, m
+        scale : character scale, m (default: the model's)
+        """
+        from act_phys.checks.base import CheckContext
+        from act_phys.checks.contact import lowest_geometry, resolve_contact_bodies
+
+        opt = options or ContactOptions()
+        ctx = CheckContext(model, qpos, fps, scale=scale or 0.0, floor_height=float(floor))
+        ids, _ = resolve_contact_bodies(model, bodies)
+        T, B = ctx.num_frames, len(ids)
+        names = tuple(model.body(int(b)).name for b in ids)
+        if B == 0:
+            z = np.zeros((T, 0))
+            return cls(
+                ids,
+                z.astype(bool),
+                z.astype(np.int64),
+                np.zeros((T, 0, 3)),
+                np.zeros((T, 0, 3)),
+                float(floor),
+                names,
+            )
+        low = lowest_geometry(ctx, ids)
+        h = low.height - floor
+        h_c = opt.height_rel * ctx.scale
+        lowest = h.min(axis=1)
+        base = np.where((lowest > 0) & (lowest <= opt.float_rel * ctx.scale), lowest, 0.0)
+        mask = (h - base[:, None]) <= h_c
+        for b in range(B):
+            col = mask[:, b]
+            runs = _runs(col)
+            for (_, e0), (a1, _) in itertools.pairwise(runs):
+                if a1 - e0 <= opt.fill_gaps:
+                    col[e0:a1] = True
+            for a, e in _runs(col):
+                if e - a < opt.min_frames:
+                    col[a:e] = False
+        phase = np.full((T, B), -1, np.int64)
+        local = np.zeros((T, B, 3))
+        anchor = np.zeros((T, B, 3))
+        snap = np.zeros((T, B), bool)
+        rel = h - base[:, None]
+        R = ctx.xmat.reshape(T, -1, 3, 3)
+        k = 0
+        for b in range(B):
+            bid = int(ids[b])
+            for a, e in _runs(mask[:, b]):
+                m = (a + e - 1) // 2
+                p = low.point[m, b]
+                loc = R[m, bid].T @ (p - ctx.xpos[m, bid])
+                x = ctx.xpos[a:e, bid] + np.einsum("tij,j->ti", R[a:e, bid], loc)
+                phase[a:e, b] = k
+                local[a:e, b] = loc
+                anchor[a:e, b, :2] = x[:, :2].mean(axis=0)
+                anchor[a:e, b, 2] = floor
+                snap[a:e, b] = float(np.mean(rel[a:e, b])) <= opt.snap_rel * ctx.scale
+                k += 1
+        # Groups: contact bodies linked by the parent relation (through any bodies).
+        group = np.arange(B)
+        pos = {int(b): i for i, b in enumerate(ids)}
+        for i, b in enumerate(ids):
+            a = int(model.body_parentid[int(b)])
+            while a > 0:
+                if a in pos:
+                    group[group == group[i]] = group[pos[a]]
+                    break
+                a = int(model.body_parentid[a])
+        return cls(ids, mask, phase, local, anchor, snap, float(floor), names, group)
+
+
+class ContactConstraint(Constraint):
+    """Equalities of a contact schedule (see the module docstring).
+
+    Parameters
+    ----------
+    schedule : ContactSchedule
+    geometry : GeometryPoints of (at least) the contact bodies; a contact body without
+        geometry puts its contact point itself at floor height
+    scale : tolerance unit, m
+    """
+
+    name = "contact"
+    equality = True
+
+    def __init__(
+        self, schedule: ContactSchedule, geometry: GeometryPoints, *, scale: float = 1e-3
+    ) -> None:
+        self.schedule = schedule
+        self.geometry = geometry
+        self.scale = float(scale)
+        self._cand = [np.flatnonzero(geometry.body == b) for b in schedule.bodies]
+
+    def slice(self, start: int, stop: int) -> ContactConstraint:
+        return ContactConstraint(self.schedule.slice(start, stop), self.geometry, scale=self.scale)
+
+    def _spec(self, fr: Frames) -> PointRowSpec:
+        s = self.schedule
+        t, b = np.nonzero(s.in_contact)
+        n = len(t)
+        body = s.bodies[b]
+        frames, bodies, locals_, normals, offsets = [], [], [], [], []
+        for c in (0, 1):
+            nrm = np.zeros((n, 3))
+            nrm[:, c] = 1.0
+            frames.append(t)
+            bodies.append(body)
+            locals_.append(s.local[t, b])
+            normals.append(nrm)
+            offsets.append(-s.anchor[t, b, c])
+        # z: the lowest geometry point of the body's group at this iterate (the contact
+        # point when the group has no geometry), in frames where a member is snapped.
+        zt, zg, zb, zl, zoff = self._z_rows(fr)
+        nz = np.zeros((len(zt), 3))
+        nz[:, 2] = 1.0
+        frames.append(zt)
+        bodies.append(zb)
+        locals_.append(zl)
+        normals.append(nz)
+        offsets.append(zoff)
+        F = np.concatenate(frames)
+        return PointRowSpec(
+            F,
+            np.concatenate(bodies)[:, None],
+            np.concatenate(locals_)[:, None],
+            np.ones((len(F), 1)),
+            np.concatenate(normals),
+            np.concatenate(offsets),
+        )
+
+    def _z_rows(self, fr: Frames) -> tuple[NDArray, NDArray, NDArray, Array, Array]:
+        """(frame, group, body, local point, offset) of every snapped group-frame."""
+        s = self.schedule
+        g = self.geometry
+        grp = s.group
+        T = s.num_frames
+        out_t, out_g, out_b, out_l, out_o = [], [], [], [], []
+        low = g.lowest(fr) if len(g) else np.zeros((T, 0))
+        for gi in np.unique(grp):
+            members = np.flatnonzero(grp == gi)
+            frames = np.flatnonzero(s.snap[:, members].any(axis=1))  # type: ignore[index]
+            if not len(frames):
+                continue
+            cand = np.concatenate([self._cand[i] for i in members])
+            if len(cand):
+                pick = cand[np.argmin(low[frames][:, cand], axis=1)]
+                out_b.append(g.body[pick])
+                out_l.append(g.local[pick])
+                out_o.append(-s.floor - g.radius[pick])
+            else:
+                first = members[np.argmax(s.snap[frames][:, members], axis=1)]  # type: ignore[index]
+                out_b.append(s.bodies[first])
+                out_l.append(s.local[frames, first])
+                out_o.append(np.full(len(frames), -s.floor))
+            out_t.append(frames)
+            out_g.append(np.full(len(frames), gi))
+        if not out_t:
+            z = np.zeros(0, np.int64)
+            return z, z, z, np.zeros((0, 3)), np.zeros(0)
+        return (
+            np.concatenate(out_t),
+            np.concatenate(out_g),
+            np.concatenate(out_b).astype(np.int64),
+            np.concatenate(out_l),
+            np.concatenate(out_o),
+        )
+
+    def linearize(self, fr: Frames) -> Rows:
+        spec = self._spec(fr)
+        s = self.schedule
+        t, b = np.nonzero(s.in_contact)
+        B = len(s.bodies)
+        base = (t * B + b) * 3
+        zt, zg, *_ = self._z_rows(fr)
+        ids = np.concatenate((base, base + 1, (zt * B + zg) * 3 + 2)).astype(np.int64)
+        return Rows(
+            ids, spec.frame, spec.values(fr), spec.body, spec.twist_vectors(fr), data=_Sel(spec)
+        )
+
+    def values(self, fr: Frames, rows: Rows) -> Array:
+        return rows.data.values(fr)
+
+
+class FloorConstraint(Constraint):
+    """``z − radius >= floor`` for every geometry point (see the module docstring)."""
+
+    name = "floor"
+    equality = False
+
+    def __init__(
+        self,
+        geometry: GeometryPoints,
+        floor: float = 0.0,
+        *,
+        T: int | None = None,
+        scale: float = 1e-3,
+    ) -> None:
+        self.geometry = geometry
+        self.floor = float(floor)
+        self.scale = float(scale)
+
+    def slice(self, start: int, stop: int) -> FloorConstraint:
+        return self
+
+    def linearize(self, fr: Frames) -> Rows:
+        g = self.geometry
+        T, G = fr.num_frames, len(g)
+        t = np.repeat(np.arange(T), G)
+        k = np.tile(np.arange(G), T)
+        spec = PointRowSpec(
+            t,
+            g.body[k][:, None],
+            g.local[k][:, None],
+            np.ones((T * G, 1)),
+            np.tile([0.0, 0.0, 1.0], (T * G, 1)),
+            -self.floor - g.radius[k],
+        )
+        return Rows(
+            (t * G + k).astype(np.int64),
+            t,
+            spec.values(fr),
+            spec.body,
+            spec.twist_vectors(fr),
+            data=_Sel(spec),
+        )
+
+    def values(self, fr: Frames, rows: Rows) -> Array:
+        return rows.data.values(fr)
+
+
+@dataclass(frozen=True, eq=False)
+class _Sel:
+    """A PointRowSpec that follows Rows.select."""
+
+    spec: PointRowSpec
+
+    def select(self, mask: NDArray[np.bool_]) -> _Sel:
+        s = self.spec
+        return _Sel(
+            PointRowSpec(
+                s.frame[mask],
+                s.body[mask],
+                s.local[mask],
+                s.coef[mask],
+                s.normal[mask],
+                s.offset[mask],
+            )
+        )
+
+    def values(self, fr: Frames) -> Array:
+        return self.spec.values(fr)
+
+
+# =========================================================================== joint limits
+
+
+class JointLimits(Constraint):
+    """Joint ranges of ``model`` (``jnt_limited``): hinge/slide boxes, ball cones.
+
+    Rows (``>= 0``): ``q − lo`` and ``hi − q`` for limited hinges and slides (exact in the
+    tangent coordinates); ``max_angle − |φ|`` for limited balls (φ the joint
+    quaternion's rotation vector; linearised through ``J_r⁻¹(φ)``). :meth:`project`
+    clips hinges and slides and scales a ball's rotation vector back into its cone, so
+    after every step the limits hold exactly.
+    """
+
+    name = "joint_limits"
+    equality = False
+
+    def __init__(self, model: mujoco.MjModel, *, scale: float = 1e-3) -> None:
+        self.model = model
+        self.scale = float(scale)
+        lim = np.flatnonzero(np.asarray(model.jnt_limited, bool))
+        t = model.jnt_type[lim]
+        scal = lim[(t == _J.mjJNT_HINGE) | (t == _J.mjJNT_SLIDE)]
+        ball = lim[t == _J.mjJNT_BALL]
+        self.s_joint = scal
+        self.s_q = model.jnt_qposadr[scal].astype(np.int64)
+        self.s_v = model.jnt_dofadr[scal].astype(np.int64)
+        self.s_lo = model.jnt_range[scal, 0].astype(np.float64)
+        self.s_hi = model.jnt_range[scal, 1].astype(np.float64)
+        self.b_joint = ball
+        self.b_q = model.jnt_qposadr[ball].astype(np.int64)
+        self.b_v = model.jnt_dofadr[ball].astype(np.int64)
+        self.b_max = model.jnt_range[ball, 1].astype(np.float64)
+
+    def slice(self, start: int, stop: int) -> JointLimits:
+        return self
+
+    def _ball_phi(self, q: Array) -> Array:
+        idx = self.b_q[:, None] + np.arange(4)
+        quat = q[:, idx]
+        return quat_to_axis_angle(quat / np.linalg.norm(quat, axis=-1, keepdims=True))
+
+    def linearize(self, fr: Frames) -> Rows:
+        q = fr.qpos
+        T = len(q)
+        S, Bn = len(self.s_q), len(self.b_q)
+        ids, frame, value, dof, coef = [], [], [], [], []
+        if S:
+            x = q[:, self.s_q]
+            tt = np.repeat(np.arange(T), S)
+            jj = np.tile(np.arange(S), T)
+            for side, v, c in (
+                (0, (x - self.s_lo).ravel(), 1.0),
+                (1, (self.s_hi - x).ravel(), -1.0),
+            ):
+                ids.append((tt * S + jj) * 2 + side)
+                frame.append(tt)
+                value.append(v)
+                d = np.full((T * S, 3), -1, np.int64)
+                d[:, 0] = self.s_v[jj]
+                cf = np.zeros((T * S, 3))
+                cf[:, 0] = c
+                dof.append(d)
+                coef.append(cf)
+        if Bn:
+            phi = self._ball_phi(q)  # (T, Bn, 3)
+            ang = np.linalg.norm(phi, axis=-1)
+            n = phi / np.where(ang > 1e-12, ang, 1.0)[..., None]
+            g = -np.einsum("tbi,tbij->tbj", n, jr_inv(phi))  # d(max − |φ|)/dδ
+            tt = np.repeat(np.arange(T), Bn)
+            jj = np.tile(np.arange(Bn), T)
+            ids.append(2 * T * S + tt * Bn + jj)
+            frame.append(tt)
+            value.append((self.b_max - ang).ravel())
+            dof.append(self.b_v[jj][:, None] + np.arange(3))
+            coef.append(g.reshape(-1, 3) * (ang.ravel() > 1e-9)[:, None])
+        if not ids:
+            z = np.zeros(0, np.int64)
+            return Rows(
+                z,
+                z,
+                np.zeros(0),
+                dof=np.zeros((0, 3), np.int64),
+                dof_frame=np.zeros((0, 3), np.int64),
+                coef=np.zeros((0, 3)),
+            )
+        F = np.concatenate(frame)
+        return Rows(
+            np.concatenate(ids).astype(np.int64),
+            F,
+            np.concatenate(value),
+            dof=np.concatenate(dof),
+            dof_frame=np.broadcast_to(F[:, None], (len(F), 3)).copy(),
+            coef=np.concatenate(coef),
+        )
+
+    def values(self, fr: Frames, rows: Rows) -> Array:
+        return (
+            self.linearize(fr).value
+            if len(rows) == self._count(fr)
+            else self._values_by_id(fr, rows)
+        )
+
+    def _count(self, fr: Frames) -> int:
+        return fr.num_frames * (2 * len(self.s_q) + len(self.b_q))
+
+    def _values_by_id(self, fr: Frames, rows: Rows) -> Array:
+        full = self.linearize(fr)
+        order = np.argsort(full.ids)
+        pos = np.searchsorted(full.ids[order], rows.ids)
+        return full.value[order][pos]
+
+    def project(self, qpos: Array) -> Array:
+        q = np.array(qpos, dtype=np.float64)
+        if len(self.s_q):
+            q[:, self.s_q] = np.clip(q[:, self.s_q], self.s_lo, self.s_hi)
+        if len(self.b_q):
+            phi = self._ball_phi(q)
+            ang = np.linalg.norm(phi, axis=-1)
+            over = ang > self.b_max
+            if np.any(over):
+                f = np.where(over, self.b_max / np.where(over, ang, 1.0), 1.0)
+                quat = axis_angle_to_quat(phi * f[..., None])
+                idx = self.b_q[:, None] + np.arange(4)
+                t, j = np.nonzero(over)
+                q[t[:, None], idx[j]] = quat[t, j]
+        return q
+
+    def max_violation(self, qpos: Array) -> float:
+        """Largest excess over the ranges, rad (or m for slides)."""
+        q = np.asarray(qpos, dtype=np.float64)
+        worst = 0.0
+        if len(self.s_q):
+            x = q[:, self.s_q]
+            worst = max(worst, float(np.max(np.maximum(self.s_lo - x, x - self.s_hi), initial=0.0)))
+        if len(self.b_q):
+            ang = np.linalg.norm(self._ball_phi(q), axis=-1)
+            worst = max(worst, float(np.max(ang - self.b_max, initial=0.0)))
+        return worst
+
+
+class VelocityLimits(Constraint):
+    """``|q_{t+1} − q_t| · fps <= vmax`` per hinge/slide dof (rad/s, m/s; inf: none)."""
+
+    name = "velocity_limits"
+    equality = False
+
+    def __init__(
+        self, model: mujoco.MjModel, vmax: ArrayLike, fps: float, *, scale: float = 1e-3
+    ) -> None:
+        v = np.asarray(vmax, dtype=np.float64)
+        if v.shape != (model.nv,):
+            raise InputError(f"vmax must be ({model.nv},), got {v.shape}")
+        self.model = model
+        self.vmax, self.fps, self.scale = v, float(fps), float(scale)
+        self.q_of_v = {}
+        for j in range(model.njnt):
+            if model.jnt_type[j] in (_J.mjJNT_HINGE, _J.mjJNT_SLIDE):
+                self.q_of_v[int(model.jnt_dofadr[j])] = int(model.jnt_qposadr[j])
+        self.dofs = np.array([d for d in sorted(self.q_of_v) if np.isfinite(v[d])], np.int64)
+
+    def slice(self, start: int, stop: int) -> VelocityLimits:
+        return self
+
+    def linearize(self, fr: Frames) -> Rows:
+        q = fr.qpos
+        T, D = len(q), len(self.dofs)
+        if T < 2 or D == 0:
+            z = np.zeros(0, np.int64)
+            return Rows(
+                z,
+                z,
+                np.zeros(0),
+                dof=np.zeros((0, 2), np.int64),
+                dof_frame=np.zeros((0, 2), np.int64),
+                coef=np.zeros((0, 2)),
+            )
+        qi = np.array([self.q_of_v[int(d)] for d in self.dofs])
+        dq = q[1:, qi] - q[:-1, qi]  # (T-1, D)
+        lim = self.vmax[self.dofs] / self.fps
+        tt = np.repeat(np.arange(T - 1), D)
+        jj = np.tile(np.arange(D), T - 1)
+        out_ids, vals, coefs = [], [], []
+        for side, sgn in ((0, -1.0), (1, 1.0)):
+            out_ids.append((tt * D + jj) * 2 + side)
+            vals.append((lim + sgn * dq).ravel())
+            c = np.zeros((len(tt), 2))
+            c[:, 0], c[:, 1] = -sgn, sgn
+            coefs.append(c)
+        F = np.concatenate((tt, tt))
+        dof = np.stack((self.dofs[jj], self.dofs[jj]), axis=1)
+        return Rows(
+            np.concatenate(out_ids).astype(np.int64),
+            F,
+            np.concatenate(vals),
+            dof=np.concatenate((dof, dof)),
+            dof_frame=np.stack((F, F + 1), axis=1),
+            coef=np.concatenate(coefs),
+        )
+
+    def values(self, fr: Frames, rows: Rows) -> Array:
+        full = self.linearize(fr)
+        order = np.argsort(full.ids)
+        pos = np.searchsorted(full.ids[order], rows.ids)
+        return full.value[order][pos]
+
+
+# =========================================================================== self-collision
+
+
+def collision_model(model: mujoco.MjModel, margin: float) -> mujoco.MjModel:
+    """A copy of ``model`` whose ``mj_collision`` reports body-body pairs closer than
+    ``margin`` (geoms welded to the world switched off; MuJoCo's filters kept)."""
+    m = copy.deepcopy(model)
+    static = m.body_weldid[m.geom_bodyid] == 0
+    m.geom_contype[static] = 0
+    m.geom_conaffinity[static] = 0
+    m.geom_margin[:] = margin
+    m.geom_gap[:] = 0.0
+    if m.npair:
+        m.pair_margin[:] = margin
+        m.pair_gap[:] = 0.0
+    m.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    return m
+
+
+class SelfCollision(Constraint):
+    """Signed distance ``>= clearance`` for body pairs detected within ``margin``.
+
+    Parameters
+    ----------
+    model : mujoco.MjModel
+    margin : detection distance, m (pairs closer than this get rows)
+    clearance : required distance, m
+    scale : tolerance unit, m
+    """
+
+    name = "self_collision"
+    equality = False
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        *,
+        margin: float = 0.01,
+        clearance: float = 0.0005,
+        scale: float = 1e-3,
+    ) -> None:
+        self.model = model
+        self.margin, self.clearance, self.scale = float(margin), float(clearance), float(scale)
+        self.cmodel = collision_model(model, self.margin)
+        self.cdata = mujoco.MjData(self.cmodel)
+
+    def slice(self, start: int, stop: int) -> SelfCollision:
+        return self
+
+    def detect(self, qpos: Array) -> dict[str, Array]:
+        """All contacts closer than ``margin``: frame, geoms, dist, pos, normal."""
+        m, d = self.cmodel, self.cdata
+        fr, gs, ds, ps, ns = [], [], [], [], []
+        kin, col = mujoco.mj_kinematics, mujoco.mj_collision
+        qv = d.qpos
+        for t in range(len(qpos)):
+            qv[:] = qpos[t]
+            kin(m, d)
+            col(m, d)
+            n = d.ncon
+            if n:
+                c = d.contact
+                fr.append(np.full(n, t))
+                gs.append(c.geom.copy())
+                ds.append(c.dist.copy())
+                ps.append(c.pos.copy())
+                ns.append(c.frame[:, :3].copy())
+        if not fr:
+            return {
+                "frame": np.zeros(0, np.int64),
+                "geom": np.zeros((0, 2), np.int64),
+                "dist": np.zeros(0),
+                "pos": np.zeros((0, 3)),
+                "normal": np.zeros((0, 3)),
+            }
+        out = {
+            "frame": np.concatenate(fr).astype(np.int64),
+            "geom": np.concatenate(gs).astype(np.int64),
+            "dist": np.concatenate(ds),
+            "pos": np.concatenate(ps),
+            "normal": np.concatenate(ns),
+        }
+        body = self.model.geom_bodyid[out["geom"]]
+        keep = (np.all(self.model.body_weldid[body] != 0, axis=1)) & (out["dist"] < self.margin)
+        return {k: v[keep] for k, v in out.items()}
+
+    def linearize(self, fr: Frames) -> Rows:
+        c = self.detect(fr.qpos)
+        n = len(c["frame"])
+        t, g, dist, pos, nrm = c["frame"], c["geom"], c["dist"], c["pos"], c["normal"]
+        b1 = self.model.geom_bodyid[g[:, 0]].astype(np.int64)
+        b2 = self.model.geom_bodyid[g[:, 1]].astype(np.int64)
+        x1 = pos - 0.5 * dist[:, None] * nrm
+        x2 = pos + 0.5 * dist[:, None] * nrm
+        R1, R2 = fr.xmat[t, b1], fr.xmat[t, b2]
+        l1 = np.einsum("rji,rj->ri", R1, x1 - fr.xpos[t, b1])
+        l2 = np.einsum("rji,rj->ri", R2, x2 - fr.xpos[t, b2])
+        spec = PointRowSpec(
+            t,
+            np.stack((b2, b1), axis=1),
+            np.stack((l2, l1), axis=1),
+            np.tile([1.0, -1.0], (n, 1)),
+            nrm,
+            dist - self.clearance - np.einsum("ri,ri->r", nrm, x2 - x1),
+        )
+        ng = self.model.ngeom
+        key = (t * ng + g[:, 0]) * ng + g[:, 1]
+        # Two contacts of one geom pair in a frame get distinct ids.
+        order = np.argsort(key, kind="stable")
+        dup = np.zeros(n, np.int64)
+        if n:
+            ks = key[order]
+            first = np.r_[True, ks[1:] != ks[:-1]]
+            grp = np.cumsum(first) - 1
+            start = np.flatnonzero(first)
+            dup[order] = np.arange(n) - start[grp]
+        ids = key * 8 + np.minimum(dup, 7)
+        return Rows(
+            ids.astype(np.int64),
+            t,
+            spec.values(fr),
+            spec.body,
+            spec.twist_vectors(fr),
+            data=_Sel(spec),
+        )
+
+    def values(self, fr: Frames, rows: Rows) -> Array:
+        return rows.data.values(fr)
+
+    def penetration(self, qpos: Array) -> float:
+        """Deepest body-body penetration over the trajectory, m (0 without any)."""
+        c = self.detect(np.asarray(qpos, dtype=np.float64))
+        return float(max(0.0, -np.min(c["dist"], initial=0.0)))

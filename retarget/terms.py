@@ -1,0 +1,631 @@
+"""Objective terms of the trajectory optimiser (:mod:`retarget.optimize`).
+
+Every term is a sum of squared residuals normalised by a scale (``σ``), so the
+numbers compare across terms: a residual of one ``σ`` costs 1.
+
+:class:`PointTargets`
+    Body-fixed points, or weighted blends of them, follow per-frame world targets:
+    ``x_k(t) = Σ_s w_ks (R_b(t) a_ks + p_b(t))``. With one slot per point this is
+    keypoint following (a robot's mapped keypoints); with a skin prior it is track
+    fidelity, ACT's hard routing made geometric: each track is the skin-weighted blend
+    of its joints' anchor points (:meth:`BlendedPoints.from_skin`). Residuals are
+    weighted by visibility and made robust twice: per observation by a Huber loss
+    (beyond ``huber`` σ a residual pulls with constant force, so a noisy frame cannot
+    dominate), per track by a Geman–McClure weight of its median residual over the
+    frames (a distractor, which follows no joint, has a large median in every frame
+    and loses its influence; a corrupted stretch of frames does not move the median).
+:class:`OrientationTargets`
+    Body orientations follow targets (world-frame rotation error).
+:class:`Closeness`
+    The tangent difference to a reference motion, per-dof scales.
+:class:`Smoothness`
+    Second differences of the tangent coordinates, per-dof scales.
+
+:func:`dof_levers` gives each dof the distance over which it moves the body (its
+subtree's extent), so that a rotation scale can be derived from a position scale:
+``σ_rot = σ_pos / lever``. :func:`smoothness_sigma` turns a closeness scale and a
+cut-off frequency into the smoothness scale that makes the pair a second-order
+low-pass filter of the reference with that cut-off.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import mujoco
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import ArrayLike, NDArray
+
+from act_phys.errors import InputError
+from act_phys.rotations import matrix_to_quat, quat_to_axis_angle
+from retarget.kinematics import PointSet
+from retarget.optimize import Frames, NormalEquations, Tangent, Term, jl_inv, skew
+
+__all__ = [
+    "BlendedPoints",
+    "Closeness",
+    "OrientationTargets",
+    "PointTargets",
+    "Smoothness",
+    "dof_levers",
+    "huber",
+    "smoothness_sigma",
+]
+
+Array = NDArray[np.float64]
+
+
+# =========================================================================== robust loss
+
+
+def huber(s: Array, c: float | None) -> tuple[Array, Array]:
+    """Huber loss ``ρ(s)`` of normalised residual norms ``s`` and its IRLS weight.
+
+    ``ρ(s) = s²`` for ``s ≤ c``, ``2cs − c²`` beyond (the same slope at ``c``); the
+    weight ``ρ'(s) / 2s`` is ``min(1, c/s)``. ``c=None`` is plain least squares.
+    Because ``ρ(s) ≤ w s² + const`` with equality at the current ``s``, a step that
+    lowers the weighted least squares lowers ``ρ`` (majorise–minimise).
+    """
+    if c is None:
+        return s * s, np.ones_like(s)
+    big = s > c
+    rho = np.where(big, 2.0 * c * s - c * c, s * s)
+    w = np.where(big, c / np.where(big, s, 1.0), 1.0)
+    return rho, w
+
+
+# =========================================================================== points
+
+
+@dataclass(frozen=True, eq=False)
+class BlendedPoints:
+    """Points that are weighted blends of body-fixed points.
+
+    Parameters
+    ----------
+    bodies : (K, S) int, MuJoCo body ids, −1 at unused slots
+    local : (K, S, 3) float, slot points in their bodies' frames, m
+    weights : (K, S) float, blend weights (rows sum to 1 over used slots)
+    names : optional labels
+    """
+
+    bodies: NDArray[np.int64]
+    local: Array
+    weights: Array
+    names: tuple[str, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        b = np.asarray(self.bodies)
+        if b.ndim == 1:
+            b = b[:, None]
+        b = b.astype(np.int64)
+        K, S = b.shape
+        loc = np.asarray(self.local, dtype=np.float64).reshape(K, S, 3)
+        w = np.asarray(self.weights, dtype=np.float64).reshape(K, S)
+        if np.any(b < -1):
+            raise InputError("BlendedPoints.bodies must be body ids or -1")
+        if K and np.any((b < 0).all(axis=1)):
+            raise InputError(f"point {int(np.argmax((b < 0).all(axis=1)))} has no body")
+        if not (np.all(np.isfinite(loc)) and np.all(np.isfinite(w))):
+            raise InputError("BlendedPoints.local and weights must be finite")
+        w = np.where(b >= 0, w, 0.0)
+        sums = w.sum(axis=1)
+        if K and np.any(np.abs(sums - 1.0) > 1e-6):
+            raise InputError(
+                f"blend weights of point {int(np.argmax(np.abs(sums - 1.0) > 1e-6))} do not sum to 1"
+            )
+        object.__setattr__(self, "bodies", b)
+        object.__setattr__(self, "local", np.where((b >= 0)[..., None], loc, 0.0))
+        object.__setattr__(self, "weights", w)
+        object.__setattr__(self, "names", tuple(self.names) or tuple(f"p{k}" for k in range(K)))
+
+    def __len__(self) -> int:
+        return int(self.bodies.shape[0])
+
+    @classmethod
+    def from_pointset(cls, points: PointSet) -> BlendedPoints:
+        """One slot per point (keypoints)."""
+        return cls(
+            points.bodies[:, None], points.local[:, None], np.ones((len(points), 1)), points.names
+        )
+
+    @classmethod
+    def from_skin(cls, skin: object, body_ids: ArrayLike) -> BlendedPoints:
+        """Tracks of a :class:`act_phys.tracks.SkinPrior` with anchors.
+
+        ``body_ids[j]`` is the MuJoCo body of skeleton joint ``j``
+        (``mjcf.JointMap.body_ids(model)``); ``mjcf.build`` puts each joint's body frame
+        at the joint's frame, so an anchor in joint coordinates is a point in the body.
+        """
+        anchors = getattr(skin, "anchors", None)
+        if anchors is None:
+            raise InputError(
+                "the skin prior has no anchors; estimate them (SkinPrior.estimate_anchors)"
+            )
+        ids = np.asarray(body_ids, dtype=np.int64)
+        j = np.asarray(skin.joints)  # type: ignore[attr-defined]
+        if j.size and int(j.max()) >= len(ids):
+            raise InputError(
+                f"the skin prior routes to joint {int(j.max())}, but only {len(ids)} bodies are given"
+            )
+        bodies = np.where(j >= 0, ids[np.where(j >= 0, j, 0)], -1)
+        return cls(bodies, anchors, skin.weights)  # type: ignore[attr-defined]
+
+    def slot_positions(self, fr: Frames) -> Array:
+        """(T, K, S, 3) world positions of every slot point (0 at unused slots)."""
+        b = np.where(self.bodies >= 0, self.bodies, 0)
+        x = fr.xpos[:, b] + np.einsum("tksij,ksj->tksi", fr.xmat[:, b], self.local)
+        return x * (self.bodies >= 0)[None, ..., None]
+
+    def positions(self, fr: Frames) -> Array:
+        """(T, K, 3) world positions of the blended points."""
+        return np.einsum("ks,tksi->tki", self.weights, self.slot_positions(fr))
+
+    # ------------------------------------------------------------------ structure
+    @cached_property
+    def _pairs(self) -> dict[str, object]:
+        """Body pairs of every (point, slot, slot) and the moments' sparse coefficients.
+
+        For pair ``p = (b, b')`` and per-point weight ``u_k`` the twist-space Hessian
+        block is built from ``Σ u_k w_s w_s' [1, a_s, a_s', a_s a_s'ᵀ]`` (16 numbers,
+        body frames): ``coef`` maps ``u`` (K,) to those moments of every pair."""
+        K, S = self.bodies.shape
+        k, s1, s2 = np.meshgrid(np.arange(K), np.arange(S), np.arange(S), indexing="ij")
+        k, s1, s2 = k.ravel(), s1.ravel(), s2.ravel()
+        ok = (self.bodies[k, s1] >= 0) & (self.bodies[k, s2] >= 0)
+        k, s1, s2 = k[ok], s1[ok], s2[ok]
+        b1, b2 = self.bodies[k, s1], self.bodies[k, s2]
+        key = b1 * (int(self.bodies.max()) + 1) + b2
+        keys, inv = np.unique(key, return_inverse=True)
+        nb1 = int(self.bodies.max()) + 1
+        pb1, pb2 = keys // nb1, keys % nb1
+        c = self.weights[k, s1] * self.weights[k, s2]
+        a1, a2 = self.local[k, s1], self.local[k, s2]
+        mom = np.concatenate(
+            (
+                c[:, None],
+                c[:, None] * a1,
+                c[:, None] * a2,
+                c[:, None] * np.einsum("ri,rj->rij", a1, a2).reshape(-1, 9),
+            ),
+            axis=1,
+        )  # (n, 16)
+        P = len(keys)
+        rows = np.repeat(inv.reshape(-1) * 16, 16) + np.tile(np.arange(16), len(k))
+        cols = np.repeat(k, 16)
+        coef = sp.csr_matrix((mom.ravel(), (rows, cols)), shape=(P * 16, K))
+        # Slot → body aggregation for gradients.
+        kk, ss = np.nonzero(self.bodies >= 0)
+        sel = sp.csr_matrix(
+            (np.ones(len(kk)), (self.bodies[kk, ss], kk * S + ss)),
+            shape=(int(self.bodies.max()) + 1, K * S),
+        )
+        return {"pb1": pb1, "pb2": pb2, "coef": coef, "sel": sel}
+
+    def add_hessian(self, fr: Frames, u: Array, ne: NormalEquations) -> None:
+        """Add ``Σ_k u_tk J_kᵀ J_k`` (isotropic in x, y, z) to ``ne.Hxi`` for ``u`` (T, K)."""
+        pr = self._pairs
+        pb1, pb2 = pr["pb1"], pr["pb2"]
+        T = u.shape[0]
+        mom = np.asarray((pr["coef"] @ u.T).T).reshape(T, len(pb1), 16)  # type: ignore[operator]
+        Q0 = mom[..., 0]
+        q1, q2 = mom[..., 1:4], mom[..., 4:7]
+        Q2 = mom[..., 7:].reshape(T, -1, 3, 3)
+        p1 = fr.xpos[:, pb1] - fr.com[:, pb1]  # type: ignore[index]
+        p2 = fr.xpos[:, pb2] - fr.com[:, pb2]  # type: ignore[index]
+        R1, R2 = fr.xmat[:, pb1], fr.xmat[:, pb2]
+        Rq1 = np.einsum("tpij,tpj->tpi", R1, q1)
+        Rq2 = np.einsum("tpij,tpj->tpi", R2, q2)
+        m1 = Q0[..., None] * p1 + Rq1
+        m2 = Q0[..., None] * p2 + Rq2
+        N = (
+            Q0[..., None, None] * p1[..., :, None] * p2[..., None, :]
+            + p1[..., :, None] * Rq2[..., None, :]
+            + Rq1[..., :, None] * p2[..., None, :]
+            + R1 @ Q2 @ np.swapaxes(R2, -1, -2)
+        )
+        blk = np.empty((T, len(pb1), 6, 6))
+        tr = np.trace(N, axis1=-2, axis2=-1)
+        blk[..., :3, :3] = tr[..., None, None] * np.eye(3) - np.swapaxes(N, -1, -2)
+        blk[..., :3, 3:] = skew(m1)
+        blk[..., 3:, :3] = -skew(m2)
+        blk[..., 3:, 3:] = Q0[..., None, None] * np.eye(3)
+        # Pairs are unique, so a fancy-indexed += adds each block once.
+        ne.hxi6[:, pb1, :, pb2, :] += np.swapaxes(blk, 0, 1)
+
+    def add_gradient(self, fr: Frames, u: Array, e: Array, xs: Array, ne: NormalEquations) -> None:
+        """Add ``Σ_k u_tk J_kᵀ e_tk`` to ``ne.gxi`` (``xs`` the slot positions)."""
+        b = np.where(self.bodies >= 0, self.bodies, 0)
+        xt = xs - fr.com[:, b]  # type: ignore[index]
+        ue = (u[..., None] * e)[:, :, None, :] * self.weights[None, :, :, None]  # (T, K, S, 3)
+        v = np.concatenate((np.cross(xt, ue), ue), axis=-1)  # (T, K, S, 6)
+        T, K, S = v.shape[:3]
+        sel = self._pairs["sel"]
+        agg = sel @ v.reshape(T, K * S, 6).transpose(1, 0, 2).reshape(K * S, T * 6)  # type: ignore[operator]
+        agg = np.asarray(agg).reshape(-1, T, 6).transpose(1, 0, 2)
+        ne.gxi[:, : agg.shape[1]] += agg
+
+
+class PointTargets(Term):
+    """Blended points follow per-frame targets (tracks, keypoints).
+
+    Parameters
+    ----------
+    points : BlendedPoints (K points)
+    targets : (T, K, 3) world targets, m (NaN where not observed)
+    weights : (T, K) observation weights ≥ 0 (visibility × validity); None: all 1
+    sigma : m, the residual scale (one σ costs 1)
+    huber : Huber threshold in σ (None: least squares)
+    outlier : Geman–McClure scale of the per-track median residual, in σ (None: no
+        per-track weights). The scale actually used is
+        ``max(outlier, 2.5 · median over tracks of the medians)``, so that a motion far
+        from all its tracks (a large corruption, poor anchors) does not reject them all.
+    name : term name in reports
+    """
+
+    def __init__(
+        self,
+        points: BlendedPoints,
+        targets: ArrayLike,
+        weights: ArrayLike | None = None,
+        *,
+        sigma: float,
+        huber: float | None = 2.0,
+        outlier: float | None = None,
+        name: str = "points",
+        track_weight: Array | None = None,
+    ) -> None:
+        y = np.asarray(targets, dtype=np.float64)
+        K = len(points)
+        if y.ndim != 3 or y.shape[1:] != (K, 3):
+            raise InputError(f"targets must be (T, {K}, 3), got {y.shape}")
+        w = np.ones(y.shape[:2]) if weights is None else np.asarray(weights, dtype=np.float64)
+        if w.shape != y.shape[:2]:
+            raise InputError(f"weights must be {y.shape[:2]}, got {w.shape}")
+        if not np.all(np.isfinite(w)) or np.any(w < 0):
+            raise InputError("point target weights must be finite and >= 0")
+        seen = np.all(np.isfinite(y), axis=2)
+        w = np.where(seen, w, 0.0)
+        if not (np.isfinite(sigma) and sigma > 0):
+            raise InputError(f"sigma must be > 0, got {sigma}")
+        self.points = points
+        self.targets = np.where(seen[..., None], y, 0.0)
+        self.weights = w
+        self.sigma = float(sigma)
+        self.huber_c = None if huber is None else float(huber)
+        self.outlier = None if outlier is None else float(outlier)
+        self.name = name
+        self.track_weight = (
+            None if track_weight is None else np.asarray(track_weight, dtype=np.float64)
+        )
+
+    def slice(self, start: int, stop: int) -> PointTargets:
+        return PointTargets(
+            self.points,
+            self.targets[start:stop],
+            self.weights[start:stop],
+            sigma=self.sigma,
+            huber=self.huber_c,
+            outlier=self.outlier,
+            name=self.name,
+            track_weight=self.track_weight,
+        )
+
+    def residual_norms(self, fr: Frames) -> Array:
+        """(T, K) |x − target| / σ (0 where not observed)."""
+        e = self.points.positions(fr) - self.targets
+        return np.linalg.norm(e, axis=-1) / self.sigma * (self.weights > 0)
+
+    def prepare(self, fr: Frames) -> None:
+        if self.outlier is None or self.track_weight is not None:
+            return
+        self.track_weight = self.track_weights(fr)
+
+    def track_weights(self, fr: Frames) -> Array:
+        """(K,) per-track Geman–McClure weights of the median residual at ``fr``."""
+        s = self.residual_norms(fr)
+        seen = self.weights > 0
+        med = np.array(
+            [np.median(s[seen[:, k], k]) if np.any(seen[:, k]) else 0.0 for k in range(s.shape[1])]
+        )
+        any_seen = seen.any(axis=0)
+        pop = float(np.median(med[any_seen])) if np.any(any_seen) else 0.0
+        c = max(float(self.outlier or 0.0), 2.5 * pop)
+        return 1.0 / (1.0 + (med / c) ** 2) ** 2
+
+    def _weights(self) -> Array:
+        tw = self.track_weight if self.track_weight is not None else 1.0
+        return self.weights * tw
+
+    def value(self, fr: Frames) -> float:
+        rho, _ = huber(self.residual_norms(fr), self.huber_c)
+        return float(np.sum(self._weights() * rho))
+
+    def linearize(self, fr: Frames, ne: NormalEquations) -> float:
+        xs = self.points.slot_positions(fr)
+        x = np.einsum("ks,tksi->tki", self.points.weights, xs)
+        e = x - self.targets
+        s = np.linalg.norm(e, axis=-1) / self.sigma
+        rho, irls = huber(s, self.huber_c)
+        w0 = self._weights()
+        u = w0 * irls / self.sigma**2
+        self.points.add_hessian(fr, u, ne)
+        self.points.add_gradient(fr, u, e, xs, ne)
+        return float(np.sum(w0 * rho))
+
+
+class OrientationTargets(Term):
+    """Body orientations follow per-frame targets.
+
+    Parameters
+    ----------
+    bodies : (P,) body ids
+    targets : (T, P, 4) wxyz quaternions (world ← body)
+    weights : (T, P) ≥ 0 or None
+    sigma : rad
+    """
+
+    def __init__(
+        self,
+        bodies: ArrayLike,
+        targets: ArrayLike,
+        weights: ArrayLike | None = None,
+        *,
+        sigma: float,
+        name: str = "orientations",
+    ) -> None:
+        b = np.asarray(bodies, dtype=np.int64).reshape(-1)
+        q = np.asarray(targets, dtype=np.float64)
+        if q.ndim != 3 or q.shape[1:] != (len(b), 4):
+            raise InputError(f"orientation targets must be (T, {len(b)}, 4), got {q.shape}")
+        w = np.ones(q.shape[:2]) if weights is None else np.asarray(weights, dtype=np.float64)
+        if w.shape != q.shape[:2]:
+            raise InputError(f"weights must be {q.shape[:2]}, got {w.shape}")
+        seen = np.all(np.isfinite(q), axis=2)
+        q = np.where(seen[..., None], q, np.array([1.0, 0, 0, 0]))
+        from act_phys.rotations import quat_to_matrix
+
+        self.bodies = b
+        self.targets = q
+        self.Rt = quat_to_matrix(q / np.linalg.norm(q, axis=-1, keepdims=True))
+        self.weights = np.where(seen, w, 0.0)
+        self.sigma = float(sigma)
+        self.name = name
+
+    def slice(self, start: int, stop: int) -> OrientationTargets:
+        return OrientationTargets(
+            self.bodies,
+            self.targets[start:stop],
+            self.weights[start:stop],
+            sigma=self.sigma,
+            name=self.name,
+        )
+
+    def _error(self, fr: Frames) -> Array:
+        E = fr.xmat[:, self.bodies] @ np.swapaxes(self.Rt, -1, -2)
+        return quat_to_axis_angle(matrix_to_quat(E))  # (T, P, 3) world-frame
+
+    def value(self, fr: Frames) -> float:
+        r = self._error(fr)
+        return float(np.sum(self.weights * np.sum(r * r, axis=-1)) / self.sigma**2)
+
+    def linearize(self, fr: Frames, ne: NormalEquations) -> float:
+        r = self._error(fr)
+        J = jl_inv(r)  # d r / d ω (world-frame angular increment)
+        w = self.weights / self.sigma**2
+        H = w[..., None, None] * np.swapaxes(J, -1, -2) @ J
+        g = w[..., None] * np.einsum("tpji,tpj->tpi", J, r)
+        for i, b in enumerate(self.bodies):
+            ne.hxi6[:, b, :3, b, :3] += H[:, i]
+            ne.gxi[:, b, :3] += g[:, i]
+        return float(np.sum(w * np.sum(r * r, axis=-1)))
+
+
+# =========================================================================== dof terms
+
+
+def _dof_sigma(sigma: ArrayLike, T: int, nv: int, what: str) -> Array:
+    s = np.asarray(sigma, dtype=np.float64)
+    if s.ndim == 0:
+        s = np.full(nv, float(s))
+    if s.shape not in ((nv,), (T, nv)):
+        raise InputError(f"{what} sigma must be a scalar, ({nv},) or ({T}, {nv}), got {s.shape}")
+    if not np.all(np.isfinite(s)) or np.any(s <= 0):
+        raise InputError(f"{what} sigma must be finite and > 0")
+    return s
+
+
+class Closeness(Term):
+    """Stay close to a reference: ``Σ_t |(q_t ⊖ ref_t) / σ|²`` (tangent at the reference).
+
+    Parameters
+    ----------
+    model : mujoco.MjModel
+    reference : (T, nq)
+    sigma : scalar, (nv,) or (T, nv) per-dof scale (m or rad)
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        reference: ArrayLike,
+        sigma: ArrayLike,
+        *,
+        name: str = "closeness",
+    ) -> None:
+        self.model = model
+        self.tan = Tangent(model)
+        self.reference = np.asarray(reference, dtype=np.float64)
+        if self.reference.ndim != 2 or self.reference.shape[1] != model.nq:
+            raise InputError(f"reference must be (T, {model.nq}), got {self.reference.shape}")
+        self.sigma = _dof_sigma(sigma, len(self.reference), model.nv, "closeness")
+        self.name = name
+
+    def slice(self, start: int, stop: int) -> Closeness:
+        s = self.sigma if self.sigma.ndim == 1 else self.sigma[start:stop]
+        return Closeness(self.model, self.reference[start:stop], s, name=self.name)
+
+    def value(self, fr: Frames) -> float:
+        d = self.tan.difference(self.reference, fr.qpos) / self.sigma
+        return float(np.sum(d * d))
+
+    def linearize(self, fr: Frames, ne: NormalEquations) -> float:
+        d = self.tan.difference(self.reference, fr.qpos)
+        w = np.broadcast_to(1.0 / self.sigma**2, d.shape)
+        T, nv = d.shape
+        L = self.tan.layout
+        # Scalar and translation dofs: d + δ.
+        idx = np.arange(nv)
+        ne.A[:, idx, idx] += w
+        rv = L.rotvec_v
+        if len(rv):
+            J = self.tan.rot_blocks(d, "r")  # (T, K, 3, 3)
+            wr = w[:, rv]  # (T, K, 3)
+            blk = np.swapaxes(J, -1, -2) @ (wr[..., None] * J)
+            # Replace the identity-diagonal just added by the exact block.
+            ne.A[:, rv, rv] -= wr
+            ne.A[:, rv[:, :, None], rv[:, None, :]] += blk
+        ne.g += (
+            self.tan.apply_blocks(self.tan.rot_blocks(d, "r"), w * d, transpose=True)
+            if len(rv)
+            else w * d
+        )
+        return float(np.sum(w * d * d))
+
+
+def smoothness_sigma(closeness_sigma: ArrayLike, fps: float, cutoff_hz: float) -> Array:
+    """Smoothness scale per dof that, paired with a closeness scale, low-passes the
+    reference at ``cutoff_hz``.
+
+    Minimising ``|x − y|²/σc² + |D²x|²/σs²`` filters ``y`` with the transfer function
+    ``1 / (1 + (σc/σs)² (2 − 2 cos ω)²)`` (``ω = 2π f / fps``), a second-order low
+    pass whose gain is ½ where ``(σc/σs)(2 − 2cos ω_c) = 1``; so
+    ``σs = σc (2 − 2 cos ω_c)``.
+    """
+    if not (0 < cutoff_hz < fps / 2):
+        raise InputError(f"cutoff must be in (0, fps/2 = {fps / 2:g}) Hz, got {cutoff_hz}")
+    wc = 2.0 * np.pi * cutoff_hz / fps
+    return np.asarray(closeness_sigma, dtype=np.float64) * (2.0 - 2.0 * np.cos(wc))
+
+
+class Smoothness(Term):
+    """Second differences of the tangent coordinates:
+    ``Σ_t |((q_{t+1} ⊖ q_t) − (q_t ⊖ q_{t-1})) / σ|²``.
+
+    The Gauss–Newton Hessian uses identity Jacobians for the rotation blocks (their
+    inter-frame rotations are small), which keeps the temporal coupling diagonal per
+    dof; the gradient uses the exact ``J_r⁻¹`` / ``J_l⁻¹``, so a step is a descent
+    direction of the exact term.
+
+    Parameters
+    ----------
+    model : mujoco.MjModel
+    sigma : scalar or (nv,) per-dof scale of a second difference (m or rad per frame²)
+    """
+
+    def __init__(
+        self, model: mujoco.MjModel, sigma: ArrayLike, *, name: str = "smoothness"
+    ) -> None:
+        self.model = model
+        self.tan = Tangent(model)
+        s = np.asarray(sigma, dtype=np.float64)
+        self.sigma = np.full(model.nv, float(s)) if s.ndim == 0 else s
+        if (
+            self.sigma.shape != (model.nv,)
+            or np.any(self.sigma <= 0)
+            or not np.all(np.isfinite(self.sigma))
+        ):
+            raise InputError(f"smoothness sigma must be a positive scalar or ({model.nv},)")
+        self.name = name
+
+    def slice(self, start: int, stop: int) -> Smoothness:
+        return Smoothness(self.model, self.sigma, name=self.name)
+
+    def _diffs(self, q: Array) -> tuple[Array, Array]:
+        d = self.tan.difference(q[:-1], q[1:])  # (T-1, nv), d_t at frame t
+        return d, (d[1:] - d[:-1]) / self.sigma  # s_t for t = 1..T-2
+
+    def value(self, fr: Frames) -> float:
+        if fr.num_frames < 3:
+            return 0.0
+        _, s = self._diffs(fr.qpos)
+        return float(np.sum(s * s))
+
+    def linearize(self, fr: Frames, ne: NormalEquations) -> float:
+        T = fr.num_frames
+        if T < 3:
+            return 0.0
+        d, s = self._diffs(fr.qpos)
+        w = 1.0 / self.sigma**2
+        idx = np.arange(self.model.nv)
+        # Hessian of D² (coefficients 1, −2, 1 at t−1, t, t+1 for residual t).
+        for off, c in ((-1, 1.0), (0, -2.0), (1, 1.0)):
+            ne.A[1 + off : T - 1 + off, idx, idx] += c * c * w
+        ne.b1[1 : T - 1] += -2.0 * w  # H[t, t−1] from residual t (t, t−1 entries)
+        ne.b1[2:T] += -2.0 * w  # H[t+1, t] from residual t
+        ne.b2[2:T] += w  # H[t+1, t−1]
+        # Exact gradient: s_t = d_t − d_{t−1}, d_t ≈ d_t + Jr(d_t) δ_{t+1} − Jl(d_t) δ_t.
+        ws = s / self.sigma  # = w * (d_t − d_{t−1}) (T-2, nv)
+        L = self.tan.layout
+        if len(L.rotvec_v):
+            Jr = self.tan.rot_blocks(d, "r")
+            Jl = self.tan.rot_blocks(d, "l")
+        else:
+            Jr = Jl = np.zeros((len(d), 0, 3, 3))
+        # residual t (1..T-2) involves d_t (frames t, t+1) with +1, d_{t-1} (t-1, t) with −1
+        dt_r = (Jr[1:], Jl[1:])  # blocks of d_t
+        dm_r = (Jr[:-1], Jl[:-1])  # blocks of d_{t−1}
+        ne.g[2:T] += self.tan.apply_blocks(dt_r[0], ws, transpose=True)
+        ne.g[1 : T - 1] -= self.tan.apply_blocks(dt_r[1], ws, transpose=True)
+        ne.g[1 : T - 1] -= self.tan.apply_blocks(dm_r[0], ws, transpose=True)
+        ne.g[0 : T - 2] += self.tan.apply_blocks(dm_r[1], ws, transpose=True)
+        return float(np.sum(s * s))
+
+
+# =========================================================================== levers
+
+
+def dof_levers(
+    model: mujoco.MjModel, qpos: ArrayLike | None = None, *, minimum: float = 0.0
+) -> Array:
+    """(nv,) how far each dof moves the body per unit: 1 for translations (m/m); for a
+    rotation, the largest distance from the joint's body origin to any point of its
+    subtree (body origins and geom extents) at ``qpos`` (default ``qpos0``), at least
+    ``minimum`` (m/rad)."""
+    d = mujoco.MjData(model)
+    d.qpos[:] = model.qpos0 if qpos is None else np.asarray(qpos, dtype=np.float64)
+    mujoco.mj_kinematics(model, d)
+    nb = model.nbody
+    reach = np.zeros(nb)
+    pts: list[list[tuple[Array, float]]] = [[] for _ in range(nb)]
+    for b in range(1, nb):
+        pts[b].append((d.xpos[b].copy(), 0.0))
+    for g in range(model.ngeom):
+        b = int(model.geom_bodyid[g])
+        if b == 0 or model.geom_type[g] in (
+            mujoco.mjtGeom.mjGEOM_PLANE,
+            mujoco.mjtGeom.mjGEOM_HFIELD,
+        ):
+            continue
+        pts[b].append((d.geom_xpos[g].copy(), float(model.geom_rbound[g])))
+    # Every point also belongs to all ancestors' subtrees.
+    sub = [list(p) for p in pts]
+    for b in range(nb - 1, 0, -1):
+        sub[int(model.body_parentid[b])].extend(sub[b])
+    for b in range(1, nb):
+        o = d.xpos[b]
+        reach[b] = max((float(np.linalg.norm(x - o)) + r for x, r in sub[b]), default=0.0)
+    lev = np.ones(model.nv)
+    for j in range(model.njnt):
+        t = model.jnt_type[j]
+        a = int(model.jnt_dofadr[j])
+        b = int(model.jnt_bodyid[j])
+        if t == mujoco.mjtJoint.mjJNT_FREE:
+            lev[a + 3 : a + 6] = max(reach[b], minimum)
+        elif t == mujoco.mjtJoint.mjJNT_BALL:
+            lev[a : a + 3] = max(reach[b], minimum)
+        elif t == mujoco.mjtJoint.mjJNT_HINGE:
+            lev[a] = max(reach[b], minimum)
+    return lev
