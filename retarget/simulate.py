@@ -681,11 +681,14 @@ class Rollout:
 
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write every array and the metadata (and the check report) to an ``.npz``,
-        atomically. :meth:`load` reads it back."""
+        atomically; it also holds ``qpos`` and ``fps`` as ``act-phys check --model``
+        expects. :meth:`load` reads it back."""
         target = Path(path)
         arrays = {name: getattr(self, name) for name in _ARRAYS}
         meta = self._meta()
         arrays["meta_json"] = np.array(json.dumps(meta))
+        # A plain ``qpos`` + ``fps`` pair, so ``act-phys check``/``render`` read it as is.
+        arrays["fps"] = np.array(self.fps)
         if self.check_report is not None:
             arrays["check_json"] = np.array(self.check_report.to_json())
         with atomic_path(target, suffix=".npz") as tmp:

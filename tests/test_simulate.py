@@ -391,6 +391,9 @@ def test_rollout_npz_and_json_round_trip(tmp_path):
     assert d["check"]["summary"]["frames"] == 8
     with pytest.raises(FormatError):
         Rollout.load(tmp_path / "r.json")
+    # The file is also a plain qpos + fps npz (what act-phys check --model reads).
+    with np.load(path) as z:
+        assert np.array_equal(z["qpos"], r.qpos) and float(z["fps"]) == 30.0
 
 
 # --------------------------------------------------------------------------- errors
