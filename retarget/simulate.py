@@ -31,7 +31,8 @@ Control (``SimulateOptions.control``)
     feed-forward or velocity), clipped to ``ctrlrange``; MuJoCo applies ``forcerange``.
     A motor (no bias) gets the stable PD of the mass rule on the dofs it drives, its
     budget (``forcerange``, else ``ctrlrange`` × gain) enforced on its total force.
-    ``"auto"``: ``"actuators"`` when the model has any, else ``"pd"``.
+    ``"auto"``: ``"actuators"`` when the model has any, else ``"pd"`` (which disables a
+    model's actuators, if forced on one that has them).
 
 Stabilising armature
     A support-chain servo is tuned for the body it carries, but with its foot in the
@@ -734,8 +735,8 @@ class _Actuation:
     moment: Array  # (nu, nv) joint-transmission moment arms
     gain: Array  # (nu,)
     bias: Array  # (nu, 3): b0, b1, b2
-    kp: Array  # (nu,) stiffness in actuator space
-    kv: Array  # (nu,)
+    kp: Array  # (nu,) a servo's own stiffness in actuator space (0 for motors)
+    kv: Array  # (nu,) its damping
     servo: NDArray[np.bool_]  # own stiffness (position-like) vs motor
     budget: Array
     source: tuple[str, ...]
@@ -751,8 +752,6 @@ def _actuation(model: mujoco.MjModel, q0: Array, gains: JointGains) -> _Actuatio
     mujoco.mju_sparse2dense(
         moment, d.actuator_moment, d.moment_rownnz, d.moment_rowadr, d.moment_colind
     )
-    inertia = np.zeros(model.nv)
-    inertia[gains.dofs] = gains.inertia
     budget_dof = np.full(model.nv, np.inf)
     budget_dof[gains.dofs] = gains.budget
     src_dof = dict(zip(gains.dofs.tolist(), gains.budget_source, strict=True))
@@ -785,12 +784,11 @@ def _actuation(model: mujoco.MjModel, q0: Array, gains: JointGains) -> _Actuatio
         if rr == 0:
             raise InputError(f"actuator {name!r} has a zero moment arm")
         dofs = np.flatnonzero(r)
-        I_a = float((r**2) @ inertia) / rr**2
         if btype == mujoco.mjtBias.mjBIAS_AFFINE and b[1] < 0:
             servo[a] = True
             kp[a], kv[a] = -b[1], -b[2]
         elif btype == mujoco.mjtBias.mjBIAS_NONE or not np.any(b):
-            kp[a], kv[a] = I_a * gains.omega**2, 2.0 * gains.zeta * I_a * gains.omega
+            kp[a] = kv[a] = 0.0  # a motor: the controller's PD on its dofs drives it
         else:
             raise InputError(
                 f"actuator {name!r}: unsupported bias (type {int(btype)}, {b.tolist()})"
@@ -984,6 +982,9 @@ def simulate(
     spd = implicit and len(sdofs) > 0
     damp_s = kd_s + h * kp_s
     damp_full = np.zeros(model.nv)
+    if act is None:
+        # PD through qfrc_applied: any actuators of the model stay out of it.
+        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ACTUATION)
     if spd:
         damp_full[sdofs] = damp_s
         m.dof_damping[sdofs] += damp_s

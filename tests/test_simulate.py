@@ -544,3 +544,14 @@ def test_cli_simulates_a_skeleton_motion(tmp_path):
     assert r.num_frames == 24 and r.control == "pd" and r.residual_budget == 0.2
     assert r.effort.shape[1] == 30 * 3  # every non-root ball joint of the 31-joint CMU rig
     assert main(["simulate", str(bvh), "--robot", str(GO1), "-o", str(out)]) == 2
+
+
+def test_forced_pd_ignores_the_models_actuators():
+    # Position servos with ctrl left at 0 would pull every joint to 0; "pd" turns them off.
+    m = go1("position")
+    q = go1_stand(m, 16)
+    pd = simulate(m, q, 30.0, SimulateOptions(control="pd", **QUIET))
+    assert pd.control == "pd" and not pd.fell
+    assert np.abs(pd.ctrl).max() == 0.0 and pd.joint_error.max() < 0.01
+    ref = simulate(go1(), q, 30.0, SimulateOptions(**QUIET))
+    assert np.allclose(pd.qpos, ref.qpos, atol=1e-9)
