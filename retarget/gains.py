@@ -207,23 +207,23 @@ def _dof_axis(model: mujoco.MjModel, data: mujoco.MjData, dof: int) -> NDArray[n
 
 
 def _rest_inertia(
-    model: mujoco.MjModel, data: mujoco.MjData, dof: int, outside: NDArray[np.bool_]
-) -> float:
-    """Inertia of the bodies in ``outside`` about dof ``dof``'s axis (their mass for a
-    slide), at the configuration in ``data``."""
-    j = int(model.dof_jntid[dof])
-    bodies = np.flatnonzero(outside)
-    mass = model.body_mass[bodies]
-    if int(model.jnt_type[j]) == int(mujoco.mjtJoint.mjJNT_SLIDE):
-        return float(mass.sum())
-    a = _dof_axis(model, data, dof)
-    c = data.xipos[bodies] - data.xanchor[j]
+    model: mujoco.MjModel, data: mujoco.MjData, dofs: NDArray[np.int64], outside: NDArray[np.bool_]
+) -> NDArray[np.float64]:
+    """(D,) inertia of the bodies ``outside[d]`` (D, nbody) about each dof's axis (their
+    mass for a slide), at the configuration in ``data``."""
+    jnt = model.dof_jntid[dofs]
+    axes = np.array([_dof_axis(model, data, int(i)) for i in dofs]).reshape(-1, 3)
+    c = data.xipos[None] - data.xanchor[jnt][:, None]  # (D, nbody, 3)
+    along = np.einsum("dbi,di->db", c, axes)
     # Point masses: m·(distance to the axis)²; rotational inertia: aᵀ R diag(I) Rᵀ a.
-    perp = c - np.outer(c @ a, a)
-    R = data.ximat[bodies].reshape(-1, 3, 3)
-    a_local = np.einsum("bij,i->bj", R, a)
-    own = np.einsum("bj,bj->b", a_local**2, model.body_inertia[bodies])
-    return float(mass @ np.einsum("bi,bi->b", perp, perp) + own.sum())
+    perp2 = np.einsum("dbi,dbi->db", c, c) - along**2
+    R = data.ximat.reshape(-1, 3, 3)
+    a_local = np.einsum("bij,di->dbj", R, axes)
+    own = np.einsum("dbj,bj->db", a_local**2, model.body_inertia)
+    w = outside * model.body_mass[None]
+    rot = (w * perp2).sum(axis=1) + (outside * own).sum(axis=1)
+    slide = model.jnt_type[jnt] == int(mujoco.mjtJoint.mjJNT_SLIDE)
+    return np.where(slide, w.sum(axis=1), rot)
 
 
 def joint_gains(
@@ -290,12 +290,11 @@ def joint_gains(
         )
 
     # Bodies outside each support dof's subtree (the world excluded).
-    outside = {}
-    for c in np.flatnonzero(support).tolist():
-        b = int(model.jnt_bodyid[model.dof_jntid[dofs[c]]])
-        out = ~_subtree_mask(model, b)
-        out[0] = False
-        outside[c] = out
+    sup_idx = np.flatnonzero(support)
+    outside = np.zeros((len(sup_idx), model.nbody), dtype=bool)
+    for r, c in enumerate(sup_idx.tolist()):
+        outside[r] = ~_subtree_mask(model, int(model.jnt_bodyid[model.dof_jntid[dofs[c]]]))
+    outside[:, 0] = False
 
     data = mujoco.MjData(model)
     frames = np.unique(np.linspace(0, len(q) - 1, min(len(q), _INERTIA_FRAMES)).round().astype(int))
@@ -307,8 +306,8 @@ def joint_gains(
         mujoco.mj_fwdPosition(model, data)
         mujoco.mj_fullM(model, data, M)
         diag[n] = np.diag(M)[dofs]
-        for k, out in outside.items():
-            rest[n, k] = _rest_inertia(model, data, int(dofs[k]), out)
+        if len(sup_idx):
+            rest[n, sup_idx] = _rest_inertia(model, data, dofs[sup_idx], outside)
     inertia_sub = np.maximum(np.median(diag, axis=0), 1e-12)
     inertia = np.maximum(np.median(np.maximum(diag, rest), axis=0), 1e-12)
     kp = inertia * w**2
