@@ -323,14 +323,23 @@ def _source_frame(tree: _Tree, legs: list[list[int]], notes: list[str]) -> None:
         _, _, vt = np.linalg.svd(c)
         left = _unit(_horizontal(vt[0] if len(legs) == 2 else vt[1], up))
         notes.append("source left/right from foot positions (names carry no side)")
-        # Orient so that the head (or the toes) point forward.
     fwd = _unit(np.cross(left, up))
     if not (L and R):
+        # Which way is forward: where the toes point (two legs), else where the head is.
         heads = [i for i, n in enumerate(tree.names) if "head" in tokens(n)]
-        if heads:
-            root = tree.pos[0]
-            if np.dot(tree.pos[heads[0]] - root, fwd) < 0:
-                fwd, left = -fwd, -left
+        cue = None
+        if len(legs) == 2:
+            toes = [_horizontal(tree.pos[c[-1]] - tree.pos[c[-3]], up) for c in legs if len(c) >= 3]
+            if toes and np.linalg.norm(np.mean(toes, axis=0)) > 1e-6:
+                cue = np.mean(toes, axis=0)
+                notes.append("source facing from the toes' direction")
+        if cue is None and heads:
+            cue = tree.pos[heads[0]] - tree.pos[0]
+            notes.append("source facing from the head's position")
+        if cue is None:
+            notes.append("source facing unknown: left/right guessed; check the map")
+        elif np.dot(cue, fwd) < 0:
+            fwd, left = -fwd, -left
     tree.forward, tree.left = fwd, left
 
 
@@ -389,7 +398,9 @@ def _source_parts(sk: Any, notes: list[str]) -> dict[str, Any]:
         fb = front[0] if front else branches[0]
         bb = back[0] if back else branches[-1]
         path = tree.path(fb, bb)
-        mid = 0.5 * (tree.pos[fb] + tree.pos[bb])
+        # The trunk point: the spine joint nearest the middle of the four hips (the
+        # robot's trunk origin sits between its hips, whatever the branch joints are).
+        mid = np.mean([tree.pos[leg.roles["hip"]] for leg in legs], axis=0)
         path = [n for n in path if n < sk.num_joints]
         parts["root"] = min(path, key=lambda n: float(np.linalg.norm(tree.pos[n] - mid)))
     else:

@@ -608,9 +608,11 @@ def _from_dict(data: AbcMapping[str, Any], path: Any, text: str | None) -> Mappi
     if fmt != MAP_FORMAT:
         fail(f"key 'format': expected {MAP_FORMAT!r}, got {fmt!r}", None, 0, "format")
 
-    def build(kind: Any, header: str | None, index: int, key: str | None, where: str, **kw: Any):
+    def build(
+        factory: Any, header: str | None, index: int, key: str | None, where: str, **kw: Any
+    ) -> Any:
         try:
-            return kind(**kw)
+            return factory(**kw)
         except MappingError as e:
             fail(f"{where}: {e}", header, index, key)
 

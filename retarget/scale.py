@@ -100,10 +100,11 @@ def geom_lowest_z(model: mujoco.MjModel, data: mujoco.MjData, geoms: NDArray) ->
 
 
 def collision_geoms(model: mujoco.MjModel) -> NDArray[np.int64]:
-    """Geoms that take part in collisions (non-zero contype or conaffinity)."""
-    return np.flatnonzero((model.geom_contype != 0) | (model.geom_conaffinity != 0)).astype(
-        np.int64
-    )
+    """The robot's colliding geoms: non-zero contype or conaffinity, not on the world
+    body (a floor plane or terrain is not part of the robot)."""
+    mask = (model.geom_contype != 0) | (model.geom_conaffinity != 0)
+    mask &= model.geom_bodyid != 0
+    return np.flatnonzero(mask).astype(np.int64)
 
 
 def _free_root(model: mujoco.MjModel) -> tuple[int, int] | None:

@@ -98,6 +98,9 @@ class RetargetOptions:
         Contact phases and gaps shorter than this (s) are dropped / closed.
     foot_lock : bool
         Pin foot targets in contact phases (no skating, soles on the floor).
+    lock_radius_rel : float
+        A locked phase is split where the source point drifts farther than this × the
+        source scale from the piece's median (a pivot or a shuffle gets new anchors).
     posture_weight : float
         Weight of staying near the reference pose, m² per rad² (resolves redundancy).
     ik_iters : int
@@ -124,6 +127,7 @@ class RetargetOptions:
     contact_speed_rel: float = 0.5
     min_phase: float = 0.07
     foot_lock: bool = True
+    lock_radius_rel: float = 0.1
     posture_weight: float = 1e-3
     ik_iters: int = 30
     velocity_limit: float = 25.0
@@ -142,6 +146,7 @@ class RetargetOptions:
             "contact_height_rel",
             "contact_speed_rel",
             "min_phase",
+            "lock_radius_rel",
             "posture_weight",
             "velocity_limit",
             "smoothness_hz",
@@ -488,10 +493,13 @@ def prepare(
 
     # -- foot lock: pin targets through each contact phase of each foot point
     if opt.foot_lock:
+        radius = opt.lock_radius_rel * scale_src * fit.uniform
         for i, k in enumerate(fidx):
             for a, e in _runs(c_pts[:, i]):
-                targets[a:e, k, :2] = np.median(targets[a:e, k, :2], axis=0)
-                targets[a:e, k, 2] = standing[k]
+                for a2, e2 in _drift_split(targets[a:e, k, :2], radius):
+                    seg = slice(a + a2, a + e2)
+                    targets[seg, k, :2] = np.median(targets[seg, k, :2], axis=0)
+                    targets[seg, k, 2] = standing[k]
     # Nothing below the floor, in any frame.
     floor_min = np.where(point_foot >= 0, standing, 0.0)
     targets[..., 2] = np.maximum(targets[..., 2], np.where(np.isnan(floor_min), 0.0, floor_min))
@@ -565,6 +573,24 @@ def prepare(
         qpos_init=q0,
         info=info,
     )
+
+
+def _drift_split(xy: Array, radius: float) -> list[tuple[int, int]]:
+    """Split a contact phase ``xy (n, 2)`` into pieces that each stay within ``radius``
+    of their median (a pivoting or shuffling foot gets a new anchor per piece)."""
+    out = []
+    n = len(xy)
+    a = 0
+    while a < n:
+        e = a + 1
+        while e < n:
+            med = np.median(xy[a : e + 1], axis=0)
+            if np.max(np.linalg.norm(xy[a : e + 1] - med, axis=1)) > radius:
+                break
+            e += 1
+        out.append((a, e))
+        a = e
+    return out
 
 
 def _foot_slice(foot_nodes: list[NDArray], fi: int) -> slice:
