@@ -6,6 +6,7 @@ holds the animation-domain data model (:class:`Skeleton`, :class:`Motion`,
 :class:`Tracks`, :class:`SkinPrior`), the file formats and the checks.
 """
 
+from act_phys.asset import SkinnedAsset
 from act_phys.errors import (
     ActPhysError,
     FormatError,
@@ -19,6 +20,7 @@ from act_phys.errors import (
 from act_phys.io import load, load_asset, save
 from act_phys.motion import Motion
 from act_phys.skeleton import EndSite, Skeleton, SourceInfo
+from act_phys.tracks import SkinPrior, Tracks
 
 __version__ = "0.1.0"
 
@@ -33,8 +35,11 @@ __all__ = [
     "MotionError",
     "Skeleton",
     "SkeletonError",
+    "SkinPrior",
+    "SkinnedAsset",
     "SolverError",
     "SourceInfo",
+    "Tracks",
     "__version__",
     "check",
     "load",

@@ -74,6 +74,9 @@ def load(
 
         return read_bvh(p, scale=scale, **options)
     if fmt == "gltf":
+        # Sample only the clip asked for: an asset can hold dozens.
+        if clip is not None and "clips" not in options:
+            options["clips"] = [clip]
         asset = load_asset(p, scale=scale, fps=fps, **options)
         return asset.clip(clip)
     if fmt == "anytop":
