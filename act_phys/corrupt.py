@@ -1474,8 +1474,7 @@ def inject(
         raise InputError(f"seed must be an int, got {seed!r}")
     opt = options if options is not None else CheckOptions()
     try:
-        # A private copy: CheckContext freezes the array it is given.
-        q_in = np.array(qpos, dtype=np.float64)
+        q_in = np.asarray(qpos, dtype=np.float64)
     except (TypeError, ValueError):
         raise InputError("qpos must be a (T, nq) array of numbers") from None
     ctx = CheckContext(model, q_in, fps, scale=scale or 0.0, floor_height=float(floor))
@@ -1485,7 +1484,7 @@ def inject(
         raise InputError(f"scale must be a positive length in m, got {scale!r}")
     setup = _Setup(
         model=model,
-        qpos=np.array(ctx.qpos),
+        qpos=ctx.qpos,  # the context's read-only copy; every artifact copies before editing
         fps=ctx.fps,
         magnitude=magnitude,
         frames=_check_frames(frames, ctx.num_frames),

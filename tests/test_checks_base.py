@@ -121,3 +121,18 @@ def test_unitree_g1_contact_bodies_and_scale():
     assert src == "name hints"
     assert [m.body(int(i)).name for i in ids] == ["left_ankle_roll_link", "right_ankle_roll_link"]
     assert 0.7 < model_scale(m) < 0.85
+
+
+def test_callers_qpos_stays_writable_and_unchanged():
+    import act_phys
+
+    m = biped()
+    q = _random_biped_qpos(m)
+    before = q.copy()
+    ctx = CheckContext(m, q, 30.0)
+    assert q.flags.writeable and not ctx.qpos.flags.writeable
+    assert not np.shares_memory(ctx.qpos, q)
+    q[0, 0] += 1.0  # the caller may keep editing its array ...
+    np.testing.assert_array_equal(ctx.qpos, before)  # ... without changing the context's
+    act_phys.check(m, q, 30.0)
+    assert q.flags.writeable

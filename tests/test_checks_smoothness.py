@@ -115,7 +115,6 @@ def test_root_teleport_spikes():
     m = arm_model()
     q = smooth_qpos(m, T, fps)
     clean = smoothness.run(CheckContext(m, q, fps))
-    q = q.copy()  # the context froze its qpos
     assert clean.summary["root_acc_spike_frames"] == 0
     # the 2 Hz bob of 2 cm peaks at 0.02 (4 pi)^2 = 3.16 m/s^2
     assert clean.summary["root_acc_max"] == pytest.approx(0.02 * (4 * np.pi) ** 2, rel=0.02)

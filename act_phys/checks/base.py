@@ -238,7 +238,9 @@ class CheckContext:
             raise InputError(f"fps must be positive, got {self.fps}")
         if not np.isfinite(self.floor_height):
             raise InputError(f"floor height must be finite, got {self.floor_height}")
-        q = np.ascontiguousarray(q)
+        # A private, read-only copy: the context's passes are memoised on it, so it must
+        # not change under them, and the caller's array must stay the caller's (writable).
+        q = np.array(q, dtype=np.float64, order="C", copy=True)
         q.setflags(write=False)
         object.__setattr__(self, "qpos", q)
         object.__setattr__(self, "fps", float(self.fps))
