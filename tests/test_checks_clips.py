@@ -67,9 +67,39 @@ def test_fox_idle_stands_still(fox):
     assert rep["floating_mm"] == 0.0
 
 
-def test_cmu_near_zero_penetration():
+@pytest.fixture(scope="module")
+def cmu():
     motion = act_phys.load(DATA / "cmu_01_01.bvh")
-    built = mjcf.build(motion.skeleton, None, (motion,))
+    return motion, mjcf.build(motion.skeleton, None, (motion,))
+
+
+def test_cmu_jump_flight_is_airborne_not_floating(cmu):
+    """Frames 432-467 of CMU 01_01 are the flight of a forward jump (no foot within the
+    contact height). Its per-frame second differences over 1/30 s swing from -14.2 to
+    -5.4 m/s² at frames 441-449 (7 of the 9 outside +-0.3 g); the parabola over the
+    flight has a = -9.30 m/s² (RMS residual 1.9 mm), so the whole flight is airborne
+    and none of it floats."""
+    motion, built = cmu
+    part = motion.slice(400, 500)
+    rep = _check(built, part, floor="auto")
+    g = rep.families["ground"]
+    flight = np.arange(432, 468) - 400
+    assert not g.series["supported"][flight].any()
+    assert g.series["airborne"][flight].all()
+    assert (g.series["floating"][flight] == 0).all()
+    np.testing.assert_allclose(g.series["com_acc_z"][flight], -9.30, atol=0.05)
+    # what a per-frame difference saw there (the old test): outside the +-0.3 g window
+    from act_phys.checks.base import CheckContext
+
+    z = CheckContext(built.model, built.joint_map.to_qpos(part), part.fps).com[:, 2]
+    k = 4  # 1/30 s at 120 fps
+    t = np.arange(441, 450) - 400
+    a = (z[t + k] - 2 * z[t] + z[t - k]) * (part.fps / k) ** 2
+    assert np.sum(np.abs(a + 9.81) > 0.3 * 9.81) >= 6
+
+
+def test_cmu_near_zero_penetration(cmu):
+    motion, built = cmu
     rep = _check(built, motion)
     assert rep.frames == 2752 and rep.fps == 120.0
     assert rep["penetration_mean_mm"] < 1.0

@@ -97,8 +97,18 @@ class CheckOptions:
         see :mod:`act_phys.checks.contact` for the measured justification).
     penetration_tolerance_rel, penetration_tolerance : a frame counts as penetrating
         the floor when the depth exceeds this (default 1 % of scale).
-    ballistic_tolerance : a frame is airborne (ballistic, so not floating) when the
-        centre of mass accelerates vertically at -g within this fraction of g.
+    ballistic_tolerance : an unsupported frame is airborne (ballistic, so not floating)
+        when the vertical acceleration of the centre of mass, fitted by a parabola over
+        its unsupported run (or a ``ballistic_window`` inside it), is -g within this
+        fraction of g (see :mod:`act_phys.checks.ground`).
+    ballistic_residual_rel, ballistic_residual : ... and that parabola fits the centre
+        of mass height to this RMS (default 1 % of scale).
+    ballistic_noise_rel, ballistic_noise : position noise of the centre of mass assumed
+        when a run is too short to fix its acceleration; the acceleration tolerance
+        widens by twice the standard error this noise gives the fitted acceleration
+        (default 0.1 % of scale, 0.9 mm for a human).
+    ballistic_window : length (s) of the parabola fits inside an unsupported run that
+        is not ballistic as a whole.
     self_penetration_tolerance : depth (m) above which a body-body overlap counts.
     joint_limit_tolerance_deg : excess (deg) above which a joint counts as beyond its
         range; ``joint_limit_tolerance_m`` the same for slide joints.
@@ -114,6 +124,11 @@ class CheckOptions:
     penetration_tolerance_rel: float = 0.01
     penetration_tolerance: float | None = None
     ballistic_tolerance: float = 0.3
+    ballistic_residual_rel: float = 0.01
+    ballistic_residual: float | None = None
+    ballistic_noise_rel: float = 0.001
+    ballistic_noise: float | None = None
+    ballistic_window: float = 0.3
     self_penetration_tolerance: float = 0.001
     joint_limit_tolerance_deg: float = 0.5
     joint_limit_tolerance_m: float = 0.001

@@ -13,14 +13,38 @@ Penetration
 Floating
     A frame floats when no body is in contact (every lowest geometry is more than the
     contact height above the floor) and the motion is not airborne by its vertical
-    dynamics. Airborne (ballistic) means the whole-body centre of mass accelerates
-    vertically at -g within ``ballistic_tolerance``·g (second differences of the CoM
-    height over about 1/30 s; the model's gravity). A jump's flight phase is therefore
-    not floating, while a body hanging in the air with a non-ballistic CoM is. The
-    floating gap is the height of the lowest geometry above the floor. ``floating_mm``
-    is the gap averaged over all frames (0 in frames that do not float), as PhysDiff
-    averages its Float; the maximum, the mean over floating frames and the share of
-    frames are reported beside it.
+    dynamics. The floating gap is the height of the lowest geometry above the floor.
+    ``floating_mm`` is the gap averaged over all frames (0 in frames that do not float),
+    as PhysDiff averages its Float; the maximum, the mean over floating frames and the
+    share of frames are reported beside it.
+
+Airborne (ballistic)
+    Decided per unsupported run (a maximal run of frames without support), from the
+    whole-body centre of mass height ``z(t)`` fitted by least squares with a parabola
+    ``z0 + v t + a t²/2`` (free ``a``). The run is airborne when ``|a + g| <=
+    ballistic_tolerance · g + 2 σ_a`` and the fit's RMS residual is at most
+    ``ballistic_residual`` (1 % of scale). ``σ_a`` is the standard error a position
+    noise of ``ballistic_noise`` (0.1 % of scale) gives the fitted ``a``: it is
+    negligible for a flight of a few tenths of a second and wide for a run of three
+    frames, whose acceleration the data cannot fix (a run of one or two frames is
+    fitted together with its two neighbouring frames; fewer than three frames in all is
+    airborne: nothing can be told). A run that fails as a whole is decided frame by
+    frame by the same test on parabolas over ``ballistic_window`` (0.3 s) inside the run
+    (the window nearest centred on the frame that fits), so a flight that runs straight
+    into a hovering phase keeps its ballistic frames. Why 0.3 s: a window must be long
+    enough that a rise which stops (a lift ramped in over 0.1 s, then held) does not
+    pass for a jump's ascent. Fitted over such a ramp and what follows, 0.2 s windows
+    find ``a`` down to -10.2 (30 fps), -10.7 (60 fps) and -11.0 m/s² (120 fps), inside
+    the ±0.3 g band; 0.3 s windows at most -5.7 m/s².
+
+    Why a fit and not a per-frame second difference: the centre of mass of a captured
+    jump is ballistic only on average. On CMU 01_01 at 120 fps the second difference
+    over 1/30 s swings from -14.2 to -5.4 m/s² at frames 441-449 of a 0.3 s flight
+    (seven of the nine outside ±0.3 g), while the parabola over the flight (frames
+    432-467) has ``a = -9.30`` m/s² with a 1.9 mm RMS residual; the eleven flights of
+    that clip fit with ``a`` from -9.3 to -11.2 m/s² and residuals of 1.2-5.0 mm. A body
+    hanging still in the air has ``a ≈ 0`` and floats; a root lifted by a float artifact
+    (ramps of 0.1 s) fails both tests over its run.
 
 Floor
     ``z = 0`` of the motion's world unless a height is given; ``floor="auto"`` estimates
@@ -35,9 +59,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from act_phys.checks.base import CheckContext, CheckOptions, FamilyResult
-from act_phys.checks.contact import difference_step, lowest_heights, physical_bodies
+from act_phys.checks.contact import lowest_heights, physical_bodies
 
-__all__ = ["ballistic_frames", "estimate_floor", "run"]
+__all__ = ["airborne_frames", "estimate_floor", "parabola_fit", "run"]
 
 
 def estimate_floor(heights: NDArray[np.float64], contact_height: float) -> float:
@@ -69,21 +93,118 @@ def estimate_floor(heights: NDArray[np.float64], contact_height: float) -> float
     return float(np.median(m[m <= q + contact_height]))
 
 
-def ballistic_frames(ctx: CheckContext, tolerance: float) -> NDArray[np.bool_]:
-    """(T,) bool: the centre of mass falls freely (vertical acceleration = -g within
-    ``tolerance``·g). Second differences over ``k`` frames (about 1/30 s,
-    :func:`~act_phys.checks.contact.difference_step`); the ends copy the nearest value.
-    Needs 3 frames."""
-    T = ctx.num_frames
-    g = float(np.linalg.norm(ctx.model.opt.gravity))
-    if T < 3 or g <= 0:
-        return np.zeros(T, bool)
-    z = ctx.com[:, 2]
-    k = min(difference_step(ctx.fps), (T - 1) // 2)
-    a = np.empty(T)
-    a[k:-k] = (z[2 * k :] - 2.0 * z[k:-k] + z[: -2 * k]) * (ctx.fps / k) ** 2
-    a[:k], a[-k:] = a[k], a[-k - 1]
-    return np.abs(a + g) <= tolerance * g
+def parabola_fit(z: NDArray[np.float64], fps: float) -> tuple[float, float, float]:
+    """Least-squares parabola ``z0 + v t + a t²/2`` through equally spaced samples.
+
+    Parameters
+    ----------
+    z : (n,) heights, m, n >= 3
+    fps : samples per second
+
+    Returns
+    -------
+    a : fitted acceleration, m/s²
+    rms : RMS residual of the fit, m
+    gain : standard error of ``a`` per unit (1 m) of i.i.d. noise on ``z``, 1/s²
+    """
+    z = np.asarray(z, dtype=np.float64)
+    A = _basis(z.shape[0], fps)
+    P = np.linalg.pinv(A)
+    c = P @ z
+    r = z - A @ c
+    return float(c[2]), float(np.sqrt(np.mean(r * r))), float(np.linalg.norm(P[2]))
+
+
+def _basis(n: int, fps: float) -> NDArray[np.float64]:
+    t = (np.arange(n) - 0.5 * (n - 1)) / fps
+    return np.stack([np.ones(n), t, 0.5 * t * t], axis=1)
+
+
+def _window_fits(
+    z: NDArray[np.float64], w: int, fps: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+    """Parabola fits over every window of ``w`` consecutive samples of ``z`` (n,):
+    (n - w + 1,) accelerations, (n - w + 1,) RMS residuals and the noise gain."""
+    A = _basis(w, fps)
+    P = np.linalg.pinv(A)  # (3, w)
+    win = np.lib.stride_tricks.sliding_window_view(z, w)  # (n - w + 1, w)
+    c = win @ P.T
+    r = win - c @ A.T
+    return c[:, 2], np.sqrt(np.mean(r * r, axis=1)), float(np.linalg.norm(P[2]))
+
+
+def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
+    """[start, stop) of the maximal runs of True in ``mask``."""
+    m = np.concatenate(([False], np.asarray(mask, bool), [False]))
+    edges = np.flatnonzero(m[1:] != m[:-1])
+    return list(zip(edges[0::2].tolist(), edges[1::2].tolist(), strict=True))
+
+
+def airborne_frames(
+    z: NDArray[np.float64],
+    unsupported: NDArray[np.bool_],
+    fps: float,
+    g: float,
+    *,
+    tolerance: float,
+    residual: float,
+    noise: float,
+    window: float = 0.3,
+) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+    """Which unsupported frames are ballistic (see "Airborne" in the module docstring).
+
+    Parameters
+    ----------
+    z : (T,) centre of mass height, m
+    unsupported : (T,) bool, frames with no body in contact
+    fps : frames per second
+    g : gravitational acceleration, m/s² (> 0; with no gravity nothing is airborne)
+    tolerance : allowed ``|a + g|`` as a fraction of ``g``
+    residual : allowed RMS residual of the parabola, m
+    noise : assumed position noise, m (widens the tolerance by twice ``a``'s standard
+        error)
+    window : length of the fits inside a run that is not ballistic as a whole, s
+
+    Returns
+    -------
+    airborne : (T,) bool, a subset of ``unsupported``
+    acc : (T,) the fitted vertical acceleration that decided each unsupported frame,
+        m/s² (NaN in supported frames and where nothing could be fitted)
+    """
+    z = np.asarray(z, dtype=np.float64)
+    T = z.shape[0]
+    airborne = np.zeros(T, bool)
+    acc = np.full(T, np.nan)
+    if g <= 0:
+        return airborne, acc
+
+    def ok(a: NDArray | float, rms: NDArray | float, gain: float) -> NDArray:
+        return (np.abs(np.asarray(a) + g) <= tolerance * g + 2.0 * noise * gain) & (
+            np.asarray(rms) <= residual
+        )
+
+    w = max(3, round(window * fps))
+    for a0, b0 in _runs(unsupported):
+        lo, hi = a0, b0
+        if hi - lo < 3:  # too short to fit: take the neighbouring (supported) frames
+            lo, hi = max(lo - 1, 0), min(hi + 1, T)
+        if hi - lo < 3:
+            airborne[a0:b0] = True
+            continue
+        a, rms, gain = parabola_fit(z[lo:hi], fps)
+        if bool(ok(a, rms, gain)):
+            airborne[a0:b0] = True
+            acc[a0:b0] = a
+            continue
+        n = b0 - a0
+        if n <= w:
+            acc[a0:b0] = a
+            continue
+        aw, rw, gw = _window_fits(z[a0:b0], w, fps)
+        start = np.clip(np.arange(n) - w // 2, 0, n - w)  # window per frame, inside the run
+        airborne[a0:b0] = ok(aw, rw, gw)[start]
+        acc[a0:b0] = aw[start]
+    return airborne, acc
 
 
 def run(
@@ -104,7 +225,9 @@ def run(
     penetration : (T,) depth below the floor, m (>= 0)
     body_penetration : (T, B) per-body depth below the floor, m
     supported : (T,) bool, some body within the contact height of the floor
-    airborne : (T,) bool, ballistic centre of mass and no support
+    airborne : (T,) bool, no support and a ballistic centre of mass
+    com_acc_z : (T,) fitted vertical acceleration of the centre of mass that decided
+        each unsupported frame, m/s² (NaN in supported frames)
     floating : (T,) gap above the floor in floating frames, m (0 elsewhere)
     """
     opt = options or CheckOptions()
@@ -123,9 +246,21 @@ def run(
     body_pen = np.maximum(-h, 0.0)
     pen = np.maximum(-lowest, 0.0) if b.size else np.zeros(T)
     supported = lowest <= h_contact
-    ballistic = ballistic_frames(ctx, opt.ballistic_tolerance)
-    airborne = ~supported & ballistic
-    floats = ~supported & ~ballistic & np.isfinite(lowest)
+    unsupported = ~supported & np.isfinite(lowest)
+    g = float(np.linalg.norm(m.opt.gravity))
+    res_tol = opt.absolute("ballistic_residual", ctx.scale)
+    noise = opt.absolute("ballistic_noise", ctx.scale)
+    airborne, com_acc = airborne_frames(
+        ctx.com[:, 2],
+        unsupported,
+        ctx.fps,
+        g,
+        tolerance=opt.ballistic_tolerance,
+        residual=res_tol,
+        noise=noise,
+        window=opt.ballistic_window,
+    )
+    floats = unsupported & ~airborne
     floating = np.where(floats, lowest, 0.0)
     pen_frames = pen > tol_pen
     order = np.argsort(-body_pen.max(axis=0)) if b.size else np.zeros(0, int)
@@ -156,6 +291,7 @@ def run(
             "body_penetration": body_pen,
             "supported": supported,
             "airborne": airborne,
+            "com_acc_z": com_acc,
             "floating": floating,
         },
         summary=summary,
@@ -164,6 +300,9 @@ def run(
             "penetration_tolerance_m": tol_pen,
             "penetration_tolerance_rel": tol_pen / ctx.scale,
             "ballistic_tolerance_g": float(opt.ballistic_tolerance),
+            "ballistic_residual_m": res_tol,
+            "ballistic_noise_m": noise,
+            "ballistic_window_s": float(opt.ballistic_window),
         },
         details={
             "floor_m": ctx.floor_height,
