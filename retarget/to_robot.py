@@ -76,7 +76,7 @@ __all__ = [
 ]
 
 Array = NDArray[np.float64]
-SOLVERS = ("auto", "ik")
+SOLVERS = ("auto", "optimize", "ik")
 IN_PLACE = ("auto", "keep", "advance")
 
 
@@ -87,7 +87,8 @@ class RetargetOptions:
     Parameters
     ----------
     solver : "auto", "optimize" or "ik"
-        "auto" uses the trajectory optimiser when installed, else IK.
+        "auto" uses the trajectory optimiser when installed, else IK only (the
+        per-frame baseline).
     fps : float, optional
         Resample the source to this rate first (default: keep its rate).
     in_place : "auto", "keep" or "advance"
@@ -101,6 +102,8 @@ class RetargetOptions:
     lock_radius_rel : float
         A locked phase is split where the source point drifts farther than this × the
         source scale from the piece's median (a pivot or a shuffle gets new anchors).
+    flat_foot_weight : float
+        Orientation weight (per rad²) holding a foot flat while all its points are down.
     posture_weight : float
         Weight of staying near the reference pose, m² per rad² (resolves redundancy).
     ik_iters : int
@@ -128,6 +131,7 @@ class RetargetOptions:
     min_phase: float = 0.07
     foot_lock: bool = True
     lock_radius_rel: float = 0.1
+    flat_foot_weight: float = 1.0
     posture_weight: float = 1e-3
     ik_iters: int = 30
     velocity_limit: float = 25.0
@@ -147,6 +151,7 @@ class RetargetOptions:
             "contact_speed_rel",
             "min_phase",
             "lock_radius_rel",
+            "flat_foot_weight",
             "posture_weight",
             "velocity_limit",
             "smoothness_hz",
@@ -283,13 +288,16 @@ class RetargetProblem:
         The solved points: the map's points, then the orientation helper points.
     targets : (T, P', 3) float
         Robot-world targets of ``points``.
-    weights : (P',) float
+    weights : (T, P') float
+        Per frame (a foot's orientation weight rises while it stands flat).
     n_keypoints : int
         The first ``n_keypoints`` points are the map's.
     raw_targets : (T, P, 3) float
         Keypoint targets before foot locking.
     contacts : SourceContacts
     foot_bodies : (F,) int
+    phase_splits : list of set of int
+        Per foot, frames where a contact phase gets a new anchor (a lock was split).
     standing_height : (P,) float
         Height of each foot point above its foot's sole at the reference pose (NaN off
         the feet).
@@ -309,6 +317,7 @@ class RetargetProblem:
     raw_targets: Array
     contacts: SourceContacts
     foot_bodies: NDArray[np.int64]
+    phase_splits: list[set[int]]
     standing_height: Array
     qpos_init: Array
     info: dict[str, Any]
@@ -492,6 +501,7 @@ def prepare(
     raw = targets.copy()
 
     # -- foot lock: pin targets through each contact phase of each foot point
+    splits: list[set[int]] = [set() for _ in mapping.feet]
     if opt.foot_lock:
         radius = opt.lock_radius_rel * scale_src * fit.uniform
         for i, k in enumerate(fidx):
@@ -500,38 +510,57 @@ def prepare(
                     seg = slice(a + a2, a + e2)
                     targets[seg, k, :2] = np.median(targets[seg, k, :2], axis=0)
                     targets[seg, k, 2] = standing[k]
+                    if a2 > 0:  # a new anchor: the foot's contact phase is split here
+                        splits[int(point_foot[k])].add(a + a2)
     # Nothing below the floor, in any frame.
     floor_min = np.where(point_foot >= 0, standing, 0.0)
     targets[..., 2] = np.maximum(targets[..., 2], np.where(np.isnan(floor_min), 0.0, floor_min))
 
     # -- orientation helpers
-    w_pos = np.array([p.position_weight for p in mapping.points])
+    # A foot whose points are all down stands flat: its orientation target becomes the
+    # reference pose's (flat) turned to the source foot's heading, with at least
+    # ``flat_foot_weight``. (Heel strike and toe off, with one point down, keep the
+    # source's pitch.)
+    T = motion.num_frames
+    flat = np.zeros((T, F), dtype=bool)
+    for fi in range(F):
+        cols = [i for i, k in enumerate(fidx) if point_foot[k] == fi]
+        if len(cols) >= 2:
+            flat[:, fi] = np.all(c_pts[:, cols], axis=1)
+    w_pos = np.broadcast_to(np.array([p.position_weight for p in mapping.points]), (T, P)).copy()
     a = float(fit.leg_robot) if fit.leg_robot else 0.5
     o_idx = [k for k, p in enumerate(mapping.points) if p.orientation_weight > 0]
     helper_bodies, helper_local, helper_names, helper_w = [], [], [], []
     helper_t = []
-    if o_idx:
-        for k in o_idx:
-            b = int(pts.bodies[k])
-            # At rest the (aligned) source frame maps onto the robot body's frame.
-            R_t = R @ R_pts[:, k] @ fit.calibration[k]  # (T, 3, 3) body orientation targets
-            w = mapping.points[k].orientation_weight / (4.0 * a * a)
-            for axis in range(3):
-                for sgn in (1.0, -1.0):
-                    e = np.zeros(3)
-                    e[axis] = sgn * a
-                    helper_bodies.append(b)
-                    helper_local.append(pts.local[k] + e)
-                    helper_names.append(f"{pts.names[k]}:rot{'xyz'[axis]}{'+' if sgn > 0 else '-'}")
-                    helper_w.append(w)
-                    helper_t.append(targets[:, k] + R_t @ e)
+    up_r = axis_vector(mapping.robot.up)
+    for k in o_idx:
+        b = int(pts.bodies[k])
+        # At rest the (aligned) source frame maps onto the robot body's frame.
+        R_t = R @ R_pts[:, k] @ fit.calibration[k]  # (T, 3, 3) body orientation targets
+        w_t = np.full(T, mapping.points[k].orientation_weight)
+        if point_foot[k] >= 0 and np.any(flat[:, point_foot[k]]):
+            on = flat[:, point_foot[k]]
+            R_ref = d.xmat[b].reshape(3, 3)
+            R_t = R_t.copy()
+            R_t[on] = _heading_only(R_t[on], R_ref, up_r)
+            w_t[on] = np.maximum(w_t[on], opt.flat_foot_weight)
+        w = w_t / (4.0 * a * a)
+        for axis in range(3):
+            for sgn in (1.0, -1.0):
+                e = np.zeros(3)
+                e[axis] = sgn * a
+                helper_bodies.append(b)
+                helper_local.append(pts.local[k] + e)
+                helper_names.append(f"{pts.names[k]}:rot{'xyz'[axis]}{'+' if sgn > 0 else '-'}")
+                helper_w.append(w)
+                helper_t.append(targets[:, k] + R_t @ e)
     if helper_bodies:
         helpers = PointSet(
             np.asarray(helper_bodies, np.int64), np.asarray(helper_local), tuple(helper_names)
         )
         all_pts = pts + helpers
         all_t = np.concatenate([targets, np.stack(helper_t, axis=1)], axis=1)
-        weights = np.concatenate([w_pos, np.asarray(helper_w)])
+        weights = np.concatenate([w_pos, np.stack(helper_w, axis=1)], axis=1)
     else:
         all_pts, all_t, weights = pts, targets, w_pos
 
@@ -569,6 +598,7 @@ def prepare(
         raw_targets=raw,
         contacts=contacts,
         foot_bodies=foot_bodies,
+        phase_splits=splits,
         standing_height=standing,
         qpos_init=q0,
         info=info,
@@ -593,6 +623,22 @@ def _drift_split(xy: Array, radius: float) -> list[tuple[int, int]]:
     return out
 
 
+def _heading_only(R_t: Array, R_ref: Array, up: Array) -> Array:
+    """``R_ref`` (a flat standing pose) turned about ``up`` to the heading of each
+    ``R_t (n, 3, 3)``: the heading is that of ``R_t R_refᵀ`` applied to a horizontal
+    axis."""
+    e1 = np.array([1.0, 0.0, 0.0]) if abs(up[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = e1 - np.dot(e1, up) * up
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(up, e1)
+    f = np.einsum("nij,jk,k->ni", R_t, R_ref.T, e1)
+    psi = np.arctan2(f @ e2, f @ e1)
+    K = np.array([[0, -up[2], up[1]], [up[2], 0, -up[0]], [-up[1], up[0], 0]])
+    c, s = np.cos(psi)[:, None, None], np.sin(psi)[:, None, None]
+    Rz = np.eye(3)[None] + s * K[None] + (1 - c) * (K @ K)[None]
+    return Rz @ R_ref
+
+
 def _foot_slice(foot_nodes: list[NDArray], fi: int) -> slice:
     start = int(sum(len(n) for n in foot_nodes[:fi]))
     return slice(start, start + len(foot_nodes[fi]))
@@ -606,6 +652,152 @@ def _root_adr(model: mujoco.MjModel) -> int | None:
 
 
 # --------------------------------------------------------------------------- solve
+
+
+def _optimizer_available() -> bool:
+    try:
+        import retarget.refine  # noqa: F401
+    except ModuleNotFoundError:
+        return False
+    return True
+
+
+def contact_schedule(problem: RetargetProblem, qpos: Array) -> Any:
+    """The source's foot contacts as a :class:`retarget.constraints.ContactSchedule` on
+    ``qpos`` (the IK solution): per foot phase (split where a foot lock got a new
+    anchor), the contact point is the foot's lowest geometry point at the phase's middle
+    frame, anchored at its mean horizontal position over the phase, on the floor."""
+    from act_phys.checks.base import CheckContext
+    from act_phys.checks.contact import lowest_geometry
+    from retarget.constraints import ContactSchedule
+
+    model = problem.model
+    ids = problem.foot_bodies
+    c = problem.contacts.feet
+    T, B = c.shape
+    ctx = CheckContext(model, qpos, problem.fps, scale=problem.fit.leg_robot or 1.0)
+    low = lowest_geometry(ctx, ids)
+    R = ctx.xmat.reshape(T, -1, 3, 3)
+    phase = np.full((T, B), -1, np.int64)
+    local = np.zeros((T, B, 3))
+    anchor = np.zeros((T, B, 3))
+    k = 0
+    for b in range(B):
+        bid = int(ids[b])
+        for a0, e0 in _runs(c[:, b]):
+            cuts = sorted(x for x in problem.phase_splits[b] if a0 < x < e0)
+            for a, e in itertools.pairwise([a0, *cuts, e0]):
+                m = (a + e - 1) // 2
+                loc = R[m, bid].T @ (low.point[m, b] - ctx.xpos[m, bid])
+                x = ctx.xpos[a:e, bid] + np.einsum("tij,j->ti", R[a:e, bid], loc)
+                phase[a:e, b] = k
+                local[a:e, b] = loc
+                anchor[a:e, b, :2] = x[:, :2].mean(axis=0)
+                k += 1
+    names = tuple(f.robot for f in problem.mapping.feet)
+    return ContactSchedule(
+        bodies=ids,
+        in_contact=c.copy(),
+        pin=c.copy(),
+        phase=phase,
+        local=local,
+        anchor=anchor,
+        snap=c.copy(),
+        floor=0.0,
+        names=names,
+    )
+
+
+def refine_robot(
+    problem: RetargetProblem, qpos_init: Array, options: RetargetOptions | None = None
+) -> tuple[Array, dict[str, Any]]:
+    """Step 5's trajectory optimisation on the robot (:mod:`retarget.refine`'s problem
+    plus joint velocity limits), started from ``qpos_init`` (the IK).
+
+    Keypoints at σ = 1 % of the robot's leg length, closeness to the IK solution
+    (weak), smoothness at ``smoothness_hz``, the source's contact schedule
+    (:func:`contact_schedule`), the floor at z = 0, joint limits, velocity limits and,
+    with ``self_collision``, the robot's collision pairs kept apart. Returns the qpos
+    and the solver's statistics.
+    """
+    from retarget.constraints import (
+        ContactConstraint,
+        FloorConstraint,
+        GeometryPoints,
+        VelocityLimits,
+    )
+    from retarget.optimize import Problem
+    from retarget.refine import Keypoints, RefineOptions, build_problem
+    from retarget.windows import evaluate, solve_windows
+
+    opt = options if options is not None else RetargetOptions()
+    model = problem.model
+    leg = float(problem.fit.leg_robot or 0.5)
+    schedule = contact_schedule(problem, qpos_init)
+    kp = Keypoints(problem.points, problem.targets, np.array(problem.weights))
+    ropt = RefineOptions(
+        floor=0.0,
+        scale=leg,
+        smooth_cutoff_hz=opt.smoothness_hz,
+        self_collision=opt.self_collision,
+        anchors="input",
+        reports=False,
+    )
+    base, _ = build_problem(
+        model, qpos_init, problem.fps, contacts=schedule, keypoints=kp, options=ropt
+    )
+    vmax = np.full(model.nv, np.inf)
+    scalar = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+    for j in range(model.njnt):
+        if int(model.jnt_type[j]) in scalar:
+            vmax[int(model.jnt_dofadr[j])] = opt.velocity_limit
+    # A robot's floor and contact geometry are its collision geoms: GeometryPoints'
+    # default also takes every visual mesh vertex of bodies without collision geoms
+    # (10,845 points on the G1 instead of 61), which only costs time.
+    geom = GeometryPoints.from_model(
+        model, bodies=np.unique(model.geom_bodyid[collision_geoms(model)])
+    )
+    cons_l: list[Any] = []
+    for c in base.constraints:
+        if isinstance(c, FloorConstraint):
+            c = FloorConstraint(geom, c.floor, scale=c.scale)
+        elif isinstance(c, ContactConstraint):
+            c = ContactConstraint(c.schedule, geom, scale=c.scale)
+        cons_l.append(c)
+    cons = (*cons_l, VelocityLimits(model, vmax, problem.fps, scale=1e-3))
+    prob = Problem(model, base.qpos, base.fps, base.terms, cons)
+    bar = None
+    if opt.progress:
+        from tqdm import tqdm
+
+        bar = tqdm(desc="optimise", unit="window", leave=False)
+
+    def progress(done: int, total: int) -> None:
+        if bar is not None:
+            bar.total = total
+            bar.n = done
+            bar.refresh()
+
+    sol = solve_windows(
+        prob,
+        qpos_init,
+        window=ropt.window,
+        overlap=ropt.overlap,
+        options=ropt.solver,
+        progress=progress,
+    )
+    if bar is not None:
+        bar.close()
+    obj, viol = evaluate(prob, sol.qpos)
+    info = {
+        "status": sol.status,
+        "iterations": int(sol.iterations),
+        "objective": obj,
+        "violation": viol,
+        "contact_phases": len(schedule.phases()),
+        "stats": {k: float(v) for k, v in sol.stats.items()},
+    }
+    return np.asarray(sol.qpos), info
 
 
 def solve_ik_baseline(
@@ -630,7 +822,10 @@ def solve_ik_baseline(
         tol=1e-6,
         posture_weight=opt.posture_weight,
         qpos_ref=np.broadcast_to(problem.fit.qpos_ref, problem.qpos_init.shape),
-        warm_start=True,
+        # Frames solved together as one batch: the start (root on its target, joints at
+        # the reference pose) is close enough that warm-starting from the previous
+        # frame gave the same solutions (CMU 01_01 on the G1) at a quarter of the speed.
+        warm_start=False,
         kinematics=kin,
         progress=opt.progress,
     )
@@ -687,10 +882,21 @@ def to_robot(
     t0 = time.perf_counter()
     problem = prepare(motion_or_model_qpos, robot_model, mapping, opt)
     t_prep = time.perf_counter() - t0
+    solver = opt.solver
+    if solver == "auto":
+        solver = "optimize" if _optimizer_available() else "ik"
+    if solver == "optimize" and not _optimizer_available():
+        raise InputError("solver='optimize' needs retarget.refine (the trajectory optimiser)")
     qpos, err, t_ik = solve_ik_baseline(problem, opt)
     info = dict(problem.info)
     info["solver"] = "ik"
     info["seconds"] = {"prepare": t_prep, "ik": t_ik}
+    if solver == "optimize":
+        t1 = time.perf_counter()
+        qpos, info["optimizer"] = refine_robot(problem, qpos, opt)
+        info["seconds"]["optimize"] = time.perf_counter() - t1
+        info["solver"] = "optimize"
+        err = keypoint_errors(problem, qpos)
     info["seconds"]["total"] = time.perf_counter() - t0
     leg = problem.fit.leg_robot or 1.0
     worst = np.nanmax(err, axis=1) if err.shape[1] else np.zeros(len(err))
