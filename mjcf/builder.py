@@ -42,9 +42,9 @@ from act_phys.motion import Motion
 from act_phys.rotations import matrix_to_quat
 from act_phys.skeleton import Skeleton
 from mjcf.actuators import add_actuators, armature, servos
-from mjcf.collision import ExcludedPair, rest_overlaps, self_contacts
+from mjcf.collision import ExcludedPair, reference_overlaps, rest_overlaps, self_contacts
 from mjcf.contacts import ContactBody, detect_contact_bodies
-from mjcf.geometry import Geometry, Part, fit_geometry
+from mjcf.geometry import Geometry, Part, SkinFloorFix, fit_geometry, fit_to_skin
 from mjcf.inertia import Solid, placeholder_inertia, union_shares
 from mjcf.joint_map import JointMap, add_joints, make_joint_map, sanitize_names
 from mjcf.options import BuildOptions
@@ -285,6 +285,7 @@ def build(
     """
     options = options or BuildOptions()
     motions = _check_inputs(skeleton, asset, motions)
+    raw_motions = list(motions)  # as animated: the skin is skinned along these
     # The same folding JointMap.to_qpos applies: slides, contacts and limits are
     # decided on the motions as the model will carry them.
     motions = [m.fold_translations() for m in motions]
@@ -312,6 +313,12 @@ def build(
         percentile=options.radius_percentile,
         max_faces=options.hull_max_faces,
     )
+    skin_fixes: list[SkinFloorFix] = []
+    if asset is not None and options.skin_floor:
+        tol_skin = options.skin_floor_tolerance * s
+        geo, skin_fixes = fit_to_skin(
+            geo, sk, asset, raw_motions, tolerance=tol_skin, near=tol_skin
+        )
     massless = [j for j in range(J) if not geo.of_body(j)]
     R0, p0 = sk.rest_transforms()
     shares = union_shares([_solid(part, R0, p0) for part in geo.parts])
@@ -447,6 +454,7 @@ def build(
                     "type": part.geom_type,
                     "radius_m": part.radius,
                     "radius_source": part.radius_source,
+                    "axis": part.axis,
                 }
             )
         if not geo.of_body(j):
@@ -501,6 +509,15 @@ def build(
         ex.info = jm.joint_name(pair.body1)
     if excluded:
         model = _compile(spec, "collision filtering")
+    ref_excluded: list[ExcludedPair] = []
+    if options.exclude_reference_overlaps and motions:
+        ref_excluded = reference_overlaps(model, [(m.name, jm.to_qpos(m)) for m in motions])
+        for pair in ref_excluded:
+            ex = spec.add_exclude(bodyname1=pair.body1, bodyname2=pair.body2)
+            ex.name = f"reference:{pair.body1}|{pair.body2}"
+            ex.info = jm.joint_name(pair.body1)
+        if ref_excluded:
+            model = _compile(spec, "collision filtering (reference motions)")
     left = self_contacts(model)
     if left:
         b1, b2, d = left[0]
@@ -545,7 +562,14 @@ def build(
         "excluded_pairs": {
             "parent_child": J - 1,
             "rest_overlap": len(excluded),
-            "pairs": [p.to_dict() for p in excluded],
+            "reference_overlap": len(ref_excluded),
+            "pairs": [p.to_dict() for p in (*excluded, *ref_excluded)],
+        },
+        "skin_floor": {
+            "applied": bool(asset is not None and options.skin_floor),
+            "tolerance_m": options.skin_floor_tolerance * s,
+            "changed_parts": len(skin_fixes),
+            "fixes": [f.to_dict(body_names) for f in skin_fixes],
         },
         "limits": {"source": limits_source, "limited_joints": n_limited},
         "slide_joints": [sk.names[j] for j in range(J) if slides[j]],
@@ -563,6 +587,6 @@ def build(
         joint_map=jm,
         info=info,
         contact_bodies=tuple(contacts),
-        excluded_pairs=tuple(excluded),
+        excluded_pairs=(*excluded, *ref_excluded),
         meshes=meshes,
     )

@@ -37,6 +37,7 @@ keep their capsule.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,15 +45,19 @@ import trimesh
 from numpy.typing import NDArray
 
 from act_phys.asset import SkinnedAsset
+from act_phys.motion import Motion
 from act_phys.skeleton import Skeleton
 from mjcf.inertia import capsule_volume, mesh_volume, sphere_volume
 
 __all__ = [
     "MIN_BONE_LENGTH",
+    "MIN_FIT_VERTICES",
     "MIN_MESH_VERTICES",
+    "CapsuleFit",
     "Geometry",
     "Part",
     "cap_hull_faces",
+    "fit_capsule",
     "fit_geometry",
     "length_radius",
     "segment_distance",
@@ -64,6 +69,8 @@ LENGTH_RADIUS_MAX = 0.08
 MIN_BONE_LENGTH = 1e-4
 #: A bone needs this many dominated vertices for a mesh-fitted radius.
 MIN_MESH_VERTICES = 3
+#: ... and this many for a capsule fitted to its vertices (axis, centre line, caps).
+MIN_FIT_VERTICES = 6
 #: Radius bounds of a mesh-fitted capsule: at least this fraction of the scale, at
 #: most this fraction of max(scale, extent / 4) (a snake is long and thin).
 MESH_RADIUS_MIN = 0.004
@@ -78,7 +85,10 @@ class Part:
     ``target``) or ``"tip"`` (a sphere for a body without bones). ``start``/``end``
     (3,) m are the capsule's cap centres (equal for a sphere). ``hull`` is a convex
     mesh in the body frame when hull geometry was fitted. ``vertex_ids`` are the mesh
-    vertices assigned to the part (empty without a mesh).
+    vertices assigned to the part (empty without a mesh). ``axis`` says where the
+    capsule's axis comes from: ``"bone segment"`` (joint to child, the length rule and
+    bones with few vertices), ``"bone axis"`` or ``"principal axis"`` (a line through
+    the vertices' centroid, :func:`fit_capsule`), ``"centroid"`` (a sphere).
     """
 
     body: int
@@ -90,6 +100,7 @@ class Part:
     radius_source: str
     vertex_ids: NDArray[np.int64]
     hull: trimesh.Trimesh | None = None
+    axis: str = "bone segment"
 
     @property
     def length(self) -> float:
@@ -100,7 +111,8 @@ class Part:
         """``"mesh"``, ``"capsule"`` or ``"sphere"``."""
         if self.hull is not None:
             return "mesh"
-        return "sphere" if self.kind == "tip" else "capsule"
+        # A capsule fitted to a short vertex cloud may collapse to a ball.
+        return "sphere" if np.array_equal(self.start, self.end) else "capsule"
 
     @property
     def volume(self) -> float:
@@ -139,6 +151,141 @@ class Geometry:
 
     def of_body(self, j: int) -> tuple[Part, ...]:
         return tuple(p for p in self.parts if p.body == j)
+
+
+@dataclass(frozen=True)
+class CapsuleFit:
+    """A capsule fitted to points: cap centres ``start``/``end`` (3,), ``radius``, the
+    ``axis`` it was fitted along (``"bone axis"`` or ``"principal axis"``) and its
+    ``volume`` (m³)."""
+
+    start: NDArray[np.float64]
+    end: NDArray[np.float64]
+    radius: float
+    axis: str
+    volume: float
+
+
+def _capsule_along(
+    points: NDArray[np.float64],
+    centre: NDArray[np.float64],
+    u: NDArray[np.float64],
+    percentile: float,
+    r_lo: float,
+    r_hi: float,
+    name: str,
+) -> CapsuleFit:
+    """The capsule of ``points`` on the line through ``centre`` along unit ``u``."""
+    rel = points - centre
+    t = rel @ u
+    radial = np.linalg.norm(rel - t[:, None] * u, axis=1)
+    r = float(np.clip(np.percentile(radial, percentile), r_lo, r_hi))
+    lo, hi = float(t.min()), float(t.max())
+    inside = radial <= r
+    if inside.any():
+        # A cap centred at c covers a point (t, ρ) with ρ <= r when |t − c| <= √(r² − ρ²):
+        # the caps reach just far enough to hold the points the radius holds, so they
+        # overshoot the vertices' axial extent by at most the radius (a ring of
+        # vertices at the end needs a full cap beyond it; a tapering tip needs none).
+        h = np.sqrt(np.maximum(r * r - radial[inside] ** 2, 0.0))
+        lo = float((t[inside] + h).min()) - r
+        hi = float((t[inside] - h).max()) + r
+    if hi - lo > 2.0 * r * (1.0 + 1e-6):
+        a, b = centre + (lo + r) * u, centre + (hi - r) * u
+    else:  # shorter than it is thick: a ball in the middle
+        a = centre + 0.5 * (lo + hi) * u
+        b = a.copy()
+    return CapsuleFit(a, b, r, name, capsule_volume(r, float(np.linalg.norm(b - a))))
+
+
+def _curvature_centre(
+    points: NDArray[np.float64],
+    normals: NDArray[np.float64],
+    centre: NDArray[np.float64],
+    u: NDArray[np.float64],
+    pull: float = 0.1,
+) -> NDArray[np.float64]:
+    """Where the vertices' inward normals meet, in the cross-section plane through
+    ``centre`` perpendicular to unit ``u``: least squares over the normal lines,
+    pulled towards ``centre`` (weight ``pull``) where they are parallel. ``centre``
+    itself when the point is not behind the surface."""
+    e1 = np.cross(u, [1.0, 0.0, 0.0])
+    if np.linalg.norm(e1) < 0.1:
+        e1 = np.cross(u, [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(u, e1)
+    E = np.stack((e1, e2), axis=1)  # (3, 2)
+    y = (points - centre) @ E
+    m = normals @ E
+    w = np.einsum("ij,ij->i", m, m)
+    keep = w > 1e-6
+    if keep.sum() < 3:
+        return centre
+    y, m, w = y[keep], m[keep] / np.sqrt(w[keep])[:, None], w[keep]
+    P = np.eye(2)[None] - m[:, :, None] * m[:, None, :]  # (N, 2, 2) across each normal
+    A = np.einsum("i,ijk->jk", w, P) + pull * w.sum() * np.eye(2)
+    rhs = np.einsum("i,ijk,ik->j", w, P, y)
+    c = np.linalg.solve(A, rhs)
+    # Behind the surface: the vertices' outward normals point away from it.
+    if np.mean(np.einsum("ij,ij->i", m, y - c) > 0) < 0.75:
+        return centre
+    return centre + E @ c
+
+
+def fit_capsule(
+    points: NDArray[np.float64],
+    bone: NDArray[np.float64] | None,
+    percentile: float,
+    r_lo: float,
+    r_hi: float,
+    normals: NDArray[np.float64] | None = None,
+) -> CapsuleFit:
+    """The capsule of a bone's vertices (module docstring, *Radii*).
+
+    Parameters
+    ----------
+    points : (N, 3) vertices in the body frame, m
+    bone : (3,) the bone's end in the body frame (it starts at the origin), or None
+    percentile : percentile of the vertices' distances to the axis taken as radius
+    r_lo, r_hi : radius bounds, m
+
+    The axis is the bone's direction or the vertices' principal axis, whichever gives
+    the smaller capsule; it passes through the vertices' centroid.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    c = pts.mean(axis=0)
+    cands = []
+    if bone is not None and np.linalg.norm(bone) > 0:
+        cands.append(("bone axis", np.asarray(bone) / np.linalg.norm(bone)))
+    if len(pts) >= 2:
+        w, v = np.linalg.eigh(np.cov((pts - c).T))
+        if w[-1] > 0:
+            cands.append(("principal axis", v[:, -1]))
+    if not cands:
+        return CapsuleFit(c, c.copy(), r_lo, "centroid", sphere_volume(r_lo))
+    fits = []
+    for name, u in cands:
+        cu = c if normals is None else _curvature_centre(pts, normals, c, u)
+        fits.append(_capsule_along(pts, cu, u, percentile, r_lo, r_hi, name))
+    return min(fits, key=lambda f: f.volume)
+
+
+def vertex_normals(mesh: trimesh.Trimesh) -> NDArray[np.float64]:
+    """(V, 3) outward unit normals of the mesh's vertices, area-weighted over the faces
+    around each *position*: vertices split along UV seams (same position, several
+    indices) share one normal, so seams do not bend it. Zero where undefined."""
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    scale = max(float(np.ptp(v, axis=0).max()), 1e-12)
+    _, group = np.unique(np.round(v / (1e-6 * scale)), axis=0, return_inverse=True)
+    group = group.reshape(-1)
+    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # 2 × area × normal
+    acc = np.zeros((int(group.max()) + 1, 3))
+    for k in range(3):
+        np.add.at(acc, group[f[:, k]], fn)
+    n = acc[group]
+    norm = np.linalg.norm(n, axis=1, keepdims=True)
+    return np.divide(n, norm, out=np.zeros_like(n), where=norm > 0)
 
 
 def length_radius(length: float, scale: float) -> float:
@@ -307,6 +454,7 @@ def fit_geometry(
         return Geometry(tuple(parts), tuple(skipped), _summary(sources))
 
     verts = np.asarray(asset.mesh.vertices, dtype=np.float64)
+    normals = vertex_normals(asset.mesh)
     dom = asset.dominant_joint()
     r_lo = MESH_RADIUS_MIN * s
     r_hi = MESH_RADIUS_MAX * max(s, 0.25 * skeleton.extent)
@@ -314,6 +462,7 @@ def fit_geometry(
     for j in range(J):
         ids = np.flatnonzero(dom == j)
         local = (verts[ids] - p[j]) @ R[j]  # world → body frame: R^T (v − p)
+        n_local = normals[ids] @ R[j]
         if bones[j]:
             if len(ids):
                 dist = np.stack([segment_distance(local, zero3, e) for _, _, e in bones[j]])
@@ -325,28 +474,36 @@ def fit_geometry(
                 if len(mine) == 0:
                     skipped.append((j, target, "bone dominates no mesh vertex"))
                     continue
-                d = segment_distance(local[owner == b], zero3, end)
-                if len(mine) >= MIN_MESH_VERTICES:
-                    r = float(np.percentile(d, percentile))
-                    r = float(np.clip(r, r_lo, r_hi))
-                    src = "mesh"
+                pts = local[owner == b]
+                if len(mine) >= MIN_FIT_VERTICES:
+                    fit = fit_capsule(pts, end, percentile, r_lo, r_hi, n_local[owner == b])
+                    a, e, r, src = fit.start, fit.end, fit.radius, "mesh"
+                    axis = fit.axis
+                elif len(mine) >= MIN_MESH_VERTICES:
+                    d = segment_distance(pts, zero3, end)
+                    r = float(np.clip(np.percentile(d, percentile), r_lo, r_hi))
+                    a, e, src, axis = zero3, end, "mesh", "bone segment"
                 else:
                     r = length_radius(float(np.linalg.norm(end)), s)
-                    src = "bone-length"
+                    a, e, src, axis = zero3, end, "bone-length", "bone segment"
                 hull = None
                 if geometry == "hull":
-                    hull = _hull(local[owner == b], max_faces, s)
-                parts.append(Part(j, kind, target, zero3, end, r, src, mine, hull))
+                    hull = _hull(pts, max_faces, s)
+                parts.append(Part(j, kind, target, a, e, r, src, mine, hull, axis))
                 sources.add(src)
         elif len(ids):
-            c = local.mean(axis=0)
-            d = np.linalg.norm(local - c, axis=1)
-            if len(ids) >= MIN_MESH_VERTICES:
-                r = float(np.clip(np.percentile(d, percentile), r_lo, r_hi))
+            if len(ids) >= MIN_FIT_VERTICES:
+                fit = fit_capsule(local, None, percentile, r_lo, r_hi, n_local)
+                a, e, r, axis = fit.start, fit.end, fit.radius, fit.axis
             else:
-                r = r_lo
+                a = local.mean(axis=0)
+                e, axis = a.copy(), "centroid"
+                d = np.linalg.norm(local - a, axis=1)
+                r = float(np.clip(np.percentile(d, percentile), r_lo, r_hi))
+                if len(ids) < MIN_MESH_VERTICES:
+                    r = r_lo
             hull = _hull(local, max_faces, s) if geometry == "hull" else None
-            parts.append(Part(j, "tip", "", c, c.copy(), r, "mesh", ids, hull))
+            parts.append(Part(j, "tip", "", a, e, r, "mesh", ids, hull, axis))
             sources.add("mesh")
     return Geometry(tuple(parts), tuple(skipped), _summary(sources))
 
@@ -355,3 +512,220 @@ def _summary(sources: set[str]) -> str:
     if not sources:
         return "none"
     return next(iter(sources)) if len(sources) == 1 else "mixed"
+
+
+# ---------------------------------------------------------------------- skin floor
+
+
+#: Frames of each reference motion the skin-floor rule looks at (evenly sampled).
+SKIN_FLOOR_FRAMES = 240
+#: Cost of cutting a capsule's radius by 1 m, against moving a cap centre by 1 m (L1).
+#: Moving keeps the rest of the skin covered; cutting keeps the geom inside the skin.
+#: Measured on the bundled assets: 2 loses a fifth more vertex coverage, 6 gains little.
+RADIUS_COST = 3.0
+
+
+@dataclass(frozen=True)
+class SkinFloorFix:
+    """What :func:`fit_to_skin` changed on one part: ``radius``/``start``/``end``
+    before and after (body frame, m), the deepest violation before (m: how far the
+    geom reached below its body's lowest skinned vertex, beyond the tolerance) and
+    where (``motion``, ``frame``)."""
+
+    body: int
+    target: str
+    radius_before: float
+    radius_after: float
+    moved: float
+    violation: float
+    motion: str
+    frame: int
+
+    def to_dict(self, names: tuple[str, ...] | list[str]) -> dict[str, object]:
+        return {
+            "body": names[self.body],
+            "target": self.target,
+            "radius_before_m": self.radius_before,
+            "radius_after_m": self.radius_after,
+            "moved_m": self.moved,
+            "violation_m": self.violation,
+            "motion": self.motion,
+            "frame": self.frame,
+        }
+
+
+def _skin_heights(
+    R: NDArray[np.float64], p: NDArray[np.float64], asset: SkinnedAsset
+) -> NDArray[np.float64]:
+    """(T, V) world z of the skinned vertices for joint rotations ``R`` (T, J, 3, 3)
+    and positions ``p`` (T, J, 3): :func:`act_phys.asset.skin_points`' blend, only
+    its z row (a third of the work, which is most of this rule's cost)."""
+    ib = asset.inverse_bind
+    # Row z of M_tj @ inverse_bind_j, with M = [[R, p], [0, 1]].
+    S = np.einsum("tja,jab->tjb", R[:, :, 2, :], ib[:, :3, :])
+    S += p[:, :, 2, None] * ib[None, :, 3, :]
+    v = np.asarray(asset.mesh.vertices, dtype=np.float64)
+    vh = np.concatenate((v, np.ones((len(v), 1))), axis=1)
+    joints = asset.skin_joints
+    idx = np.where(joints < 0, 0, joints)
+    w = np.where(joints < 0, 0.0, asset.skin_weights)
+    z = np.zeros((len(R), len(v)))
+    for k in range(idx.shape[1]):
+        z += w[None, :, k] * np.einsum("tvb,vb->tv", S[:, idx[:, k]], vh)
+    return z
+
+
+def _lowest_skin_frames(
+    skeleton: Skeleton, asset: SkinnedAsset, motions: Sequence[Motion]
+) -> list[tuple[str, NDArray[np.int64], NDArray[np.float64], NDArray[np.float64], NDArray]]:
+    """Per reference (the rest pose first, then each motion, frames subsampled): name,
+    frame indices, body rotations (T, J, 3, 3), positions (T, J, 3) as the model
+    carries them (translations folded), and skinned vertex heights (T, V)."""
+    out = []
+    refs = [Motion.rest(skeleton, 1), *motions]
+    for m in refs:
+        if m.num_frames == 0:
+            continue
+        step = max(1, int(np.ceil(m.num_frames / SKIN_FLOOR_FRAMES)))
+        idx = np.arange(0, m.num_frames, step)
+        mm = m.slice(0, None, step) if step > 1 else m
+        R, p = mm.fk()  # the skin follows the motion as animated ...
+        z = _skin_heights(R, p, asset)
+        if mm.translations is not None:  # ... the bodies as the model carries them
+            R, p = mm.fold_translations().fk()
+        out.append((m.name or "rest", idx, R, p, z))
+    return out
+
+
+def _lift_lp(
+    a0: NDArray[np.float64],
+    b0: NDArray[np.float64],
+    r0: float,
+    w: NDArray[np.float64],
+    c: NDArray[np.float64],
+    r_min: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float] | None:
+    """The nearest capsule (L1 move of both cap centres plus twice the radius cut)
+    whose lowest point stays above the bounds: ``w_t · x − r >= c_t`` for both cap
+    centres ``x`` in every frame ``t`` (``w_t`` the world z axis in the body frame,
+    ``c_t`` the allowed lowest height relative to the body origin's). A ball stays a
+    ball. None when the linear program fails."""
+    from scipy.optimize import linprog
+
+    T = len(w)
+    # x = [a(3), b(3), r, sa(3), sb(3)]; minimise Σ sa + Σ sb − 2 r
+    cost = np.r_[np.zeros(6), -RADIUS_COST, np.ones(6)]
+    rows, rhs = [], []
+    for k in range(2):
+        A = np.zeros((T, 13))
+        A[:, 3 * k : 3 * k + 3] = -w
+        A[:, 6] = 1.0
+        rows.append(A)
+        rhs.append(-c)
+    for k, x0 in enumerate((a0, b0)):
+        for sgn in (1.0, -1.0):
+            A = np.zeros((3, 13))
+            A[:, 3 * k : 3 * k + 3] = sgn * np.eye(3)
+            A[:, 7 + 3 * k : 10 + 3 * k] = -np.eye(3)
+            rows.append(A)
+            rhs.append(sgn * x0)
+    A_eq = b_eq = None
+    if np.array_equal(a0, b0):
+        A_eq = np.zeros((3, 13))
+        A_eq[:, 0:3], A_eq[:, 3:6] = np.eye(3), -np.eye(3)
+        b_eq = np.zeros(3)
+    bounds = [(None, None)] * 6 + [(min(r_min, r0), r0)] + [(0, None)] * 6
+    res = linprog(
+        cost,
+        A_ub=np.concatenate(rows),
+        b_ub=np.concatenate(rhs),
+        A_eq=A_eq,
+        b_eq=b_eq,
+        bounds=bounds,
+        method="highs",
+    )
+    if res.status != 0:
+        return None
+    x = res.x
+    return x[0:3].copy(), x[3:6].copy(), float(x[6])
+
+
+def fit_to_skin(
+    geometry: Geometry,
+    skeleton: Skeleton,
+    asset: SkinnedAsset,
+    motions: Sequence[Motion] = (),
+    *,
+    tolerance: float,
+    near: float,
+) -> tuple[Geometry, list[SkinFloorFix]]:
+    """Keep every geom above its body's skin: the *skin-floor* rule.
+
+    In the rest pose and in every reference motion (:data:`SKIN_FLOOR_FRAMES` frames of
+    each, evenly sampled), no capsule or ball of body ``j`` may reach lower than the
+    lowest of the vertices ``j`` dominates (skinned by the asset's weights) by more than
+    ``tolerance`` m. Capsules fitted to a blob of vertices poke out of it (a round
+    cross-section around a flat sole, a cap beyond a paw's tip), and the checks would
+    score the excess as ground penetration the animation does not have. A part that
+    breaks the rule is replaced by the nearest capsule that keeps it (a small linear
+    program: move the cap centres, reduce the radius, each at the same cost per metre;
+    a ball stays a ball). Hull parts are left alone (they lie inside the vertices).
+
+    Returns the new geometry and one :class:`SkinFloorFix` per changed part.
+    """
+    refs = _lowest_skin_frames(skeleton, asset, motions)
+    r_min = MESH_RADIUS_MIN * skeleton.scale
+    parts = list(geometry.parts)
+    fixes: list[SkinFloorFix] = []
+    by_body: dict[int, list[int]] = {}
+    for i, part in enumerate(parts):
+        if part.hull is None and len(part.vertex_ids):
+            by_body.setdefault(part.body, []).append(i)
+    # The level below which a geom can touch the ground in a frame: z = 0 (the floor
+    # the asset is authored on), or the skin's lowest point when all of it is higher.
+    level = np.concatenate([np.maximum(z.min(axis=1), 0.0) for *_, z in refs])
+    where = [(name, int(f)) for name, frames, *_ in refs for f in frames]
+    Rz = np.concatenate([R[:, :, 2, :] for _, _, R, _, _ in refs])  # (F, J, 3)
+    pz = np.concatenate([p[:, :, 2] for _, _, _, p, _ in refs])  # (F, J)
+    for j, idx in by_body.items():
+        ids = np.unique(np.concatenate([parts[i].vertex_ids for i in idx]))
+        low_skin = np.concatenate([z[:, ids].min(axis=1) for *_, z in refs])
+        w = Rz[:, j]  # world z axis in the body frame
+        c = low_skin - tolerance - pz[:, j]
+        near_z = level + near - pz[:, j]  # "near the ground", body-relative
+        for i in idx:
+            part = parts[i]
+            a, b, r = part.start, part.end, part.radius
+            worst, at = 0.0, (where[0] if where else ("rest", 0))
+            use = np.zeros(len(w), dtype=bool)
+            for _ in range(4):
+                low = np.minimum(w @ a, w @ b) - r
+                # Only frames where the geom is near the ground count: a wing's round
+                # capsule may bulge below the flat feathers in flight, not on the floor.
+                bad = (c - low) * (low < near_z)
+                k = int(np.argmax(bad))
+                if bad[k] <= 1e-9 * skeleton.scale:
+                    break
+                if not use.any():
+                    worst, at = float(bad[k]), where[k]
+                use |= bad > 0
+                fit = _lift_lp(part.start, part.end, part.radius, w[use], c[use], r_min)
+                if fit is None:
+                    break
+                a, b, r = fit
+                if np.linalg.norm(b - a) < MIN_BONE_LENGTH * skeleton.scale:
+                    # MuJoCo refuses a capsule without length: a ball in the middle
+                    # (its lowest point is no lower than the capsule's).
+                    a = b = 0.5 * (a + b)
+            if a is part.start and b is part.end and r == part.radius:
+                continue
+            moved = float(max(np.linalg.norm(a - part.start), np.linalg.norm(b - part.end)))
+            # The radius is still the mesh's (or the length rule's) unless the rule cut it.
+            src = part.radius_source
+            if r < part.radius - 1e-12:
+                src = f"{src}, skin floor"
+            parts[i] = Part(
+                part.body, part.kind, part.target, a, b, r, src, part.vertex_ids, None, part.axis
+            )
+            fixes.append(SkinFloorFix(j, part.target, part.radius, r, moved, worst, *at))
+    return Geometry(tuple(parts), geometry.skipped, geometry.radii_source), fixes

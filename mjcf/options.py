@@ -76,8 +76,19 @@ class BuildOptions:
     floor : bool
         Add a floor plane at z = 0.
     radius_percentile : float
-        Percentile of the distances of a bone's dominated vertices to the bone segment
+        Percentile of the distances of a bone's dominated vertices to the capsule's
+        axis (fitted to the vertices; the bone segment for bones with few vertices)
         that becomes the capsule radius (robust to stray vertices).
+    skin_floor : bool
+        With a skinned mesh: keep every geom from reaching below its body's lowest
+        skinned vertex by more than ``skin_floor_tolerance`` wherever it comes near the
+        floor, in the rest pose and the reference motions (capsules are moved or
+        thinned; see :func:`mjcf.geometry.fit_to_skin`).
+    skin_floor_tolerance : float
+        That tolerance, relative to the character's scale.
+    exclude_reference_overlaps : bool
+        Also exclude the body pairs that are in contact in any frame of the reference
+        motions (ground truth says they may touch; :func:`mjcf.collision.reference_overlaps`).
     """
 
     joint_type: str = "ball"
@@ -91,7 +102,10 @@ class BuildOptions:
     translations: str = "auto"
     translation_tol: float = 1e-4
     floor: bool = True
-    radius_percentile: float = 75.0
+    radius_percentile: float = 90.0
+    skin_floor: bool = True
+    skin_floor_tolerance: float = 0.005
+    exclude_reference_overlaps: bool = True
 
     def __post_init__(self) -> None:
         if self.joint_type not in JOINT_TYPES:
@@ -143,6 +157,15 @@ class BuildOptions:
         if p > 100:
             raise InputError(f"radius_percentile must be in (0, 100], got {p}")
         object.__setattr__(self, "radius_percentile", p)
+        object.__setattr__(
+            self,
+            "skin_floor_tolerance",
+            _positive("skin_floor_tolerance", self.skin_floor_tolerance, allow_zero=True),
+        )
+        object.__setattr__(self, "skin_floor", bool(self.skin_floor))
+        object.__setattr__(
+            self, "exclude_reference_overlaps", bool(self.exclude_reference_overlaps)
+        )
         object.__setattr__(self, "actuators", bool(self.actuators))
         object.__setattr__(self, "floor", bool(self.floor))
 
@@ -162,4 +185,7 @@ class BuildOptions:
             "translation_tol": self.translation_tol,
             "floor": self.floor,
             "radius_percentile": self.radius_percentile,
+            "skin_floor": self.skin_floor,
+            "skin_floor_tolerance": self.skin_floor_tolerance,
+            "exclude_reference_overlaps": self.exclude_reference_overlaps,
         }

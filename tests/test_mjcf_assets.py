@@ -82,8 +82,9 @@ def test_asset_builds_and_matches_fk(sources, name: str, joint_type: str) -> Non
     srcs = [g["radius_source"] for g in built.info["geoms"]]
     if asset is None:
         assert set(srcs) == {"bone-length"}
-    else:  # a few bones dominate only one or two vertices and use the length rule
-        assert srcs.count("mesh") >= 0.8 * len(srcs)
+    else:  # a few bones dominate only one or two vertices and use the length rule;
+        # "mesh, skin floor": fitted to the mesh, then thinned to stay above the skin
+        assert sum(s.startswith("mesh") for s in srcs) >= 0.8 * len(srcs)
     for clip in clips.values():
         m = _subsample(clip)
         q = jm.to_qpos(m)
