@@ -69,3 +69,27 @@ def test_margin_does_not_report_near_misses():
     res = self_penetration.run(CheckContext(m, np.tile(m.qpos0, (2, 1)), 30.0))
     assert res.summary["self_penetration_max_mm"] == 0.0
     assert m.geom_margin[1] == 0.01  # the caller's model is untouched
+
+
+def test_per_pair_depth_series_follows_a_shallower_pair():
+    # three spheres in a row: a-b overlap 20 mm throughout, b-c 5 mm in frames 1-2 only,
+    # so b-c is never the frame's deepest pair but its own series still shows it
+    spec = mujoco.MjSpec()
+    r = 0.05
+    for name, x in (("a", 0.0), ("b", 2 * r - 0.02), ("c", 4 * r - 0.02 + 0.01)):
+        b = spec.worldbody.add_body(name=name, pos=[x, 0, 1])
+        b.add_freejoint()
+        b.add_geom(type=G.mjGEOM_SPHERE, size=[r, 0, 0])
+    m = spec.compile()
+    q = np.tile(m.qpos0, (4, 1))
+    q[1:3, 14] -= 0.015  # c moves 15 mm towards b: overlap 5 mm
+    res = self_penetration.run(CheckContext(m, q, 30.0))
+    assert res.details["pairs"] == [["a", "b"], ["b", "c"]]
+    assert res.details["columns"]["pair_depth"] == ["a/b", "b/c"]
+    pdp = res.series["pair_depth"]
+    assert pdp.shape == (4, 2)
+    np.testing.assert_allclose(pdp[:, 0], 0.02, atol=1e-9)
+    np.testing.assert_allclose(pdp[:, 1], [0.0, 0.005, 0.005, 0.0], atol=1e-9)
+    assert (res.series["pair"] == 0).all()  # the deepest is always a/b
+    np.testing.assert_allclose(res.series["depth"], pdp.max(axis=1))
+    assert res.series["pairs_over_tolerance"].tolist() == [1, 2, 2, 1]

@@ -11,7 +11,9 @@ meshes).
 
 Per frame the deepest penetration over all pairs and the body pair it belongs to; the
 share of frames deeper than the tolerance (1 mm by default); the worst pairs by their
-maximum depth.
+maximum depth. Per pair and frame the pair's own depth (``pair_depth``, one column for
+each body pair that touches in some frame, named in ``details["pairs"]``), so an
+overlap of one pair can be followed even in frames where another pair is deeper.
 """
 
 from __future__ import annotations
@@ -31,6 +33,8 @@ def run(ctx: CheckContext, *, options: CheckOptions | None = None) -> FamilyResu
     depth : (T,) deepest body-body penetration, m (0 without any)
     pair : (T,) int, index into ``details["pairs"]`` of the deepest pair (-1 without)
     pairs_over_tolerance : (T,) int, how many body pairs penetrate deeper than the tolerance
+    pair_depth : (T, P) deepest penetration of each body pair of ``details["pairs"]``, m
+        (0 where the pair does not touch)
     """
     opt = options or CheckOptions()
     m = ctx.model
@@ -41,6 +45,7 @@ def run(ctx: CheckContext, *, options: CheckOptions | None = None) -> FamilyResu
     pair_idx = np.full(T, -1, dtype=np.int64)
     n_over = np.zeros(T, dtype=np.int64)
     pair_names: list[list[str]] = []
+    pair_depth = np.zeros((T, 0))
     worst: list[dict[str, object]] = []
     if len(c):
         nb = m.nbody
@@ -59,8 +64,9 @@ def run(ctx: CheckContext, *, options: CheckOptions | None = None) -> FamilyResu
         over_fp = np.unique(c.frame[d > tol] * P + pr[d > tol])
         np.add.at(n_over, over_fp // P, 1)
         pair_names = [[m.body(int(k // nb)).name, m.body(int(k % nb)).name] for k in keys]
-        pair_max = np.zeros(P)
-        np.maximum.at(pair_max, pr, d)
+        pair_depth = np.zeros((T, P))
+        np.maximum.at(pair_depth, (c.frame, pr), d)
+        pair_max = pair_depth.max(axis=0)
         pair_frames = np.bincount(over_fp % P, minlength=P)
         for k in np.argsort(-pair_max, kind="stable")[: opt.worst]:
             worst.append(
@@ -73,12 +79,21 @@ def run(ctx: CheckContext, *, options: CheckOptions | None = None) -> FamilyResu
     over = depth > tol
     return FamilyResult(
         name="self_penetration",
-        series={"depth": depth, "pair": pair_idx, "pairs_over_tolerance": n_over},
+        series={
+            "depth": depth,
+            "pair": pair_idx,
+            "pairs_over_tolerance": n_over,
+            "pair_depth": pair_depth,
+        },
         summary={
             "self_penetration_max_mm": float(depth.max() * 1000.0),
             "self_penetration_mean_mm": float(depth.mean() * 1000.0),
             "self_penetration_frames_pct": float(100.0 * over.mean()),
         },
         thresholds={"self_penetration_tolerance_m": tol},
-        details={"pairs": pair_names, "worst_pairs": worst},
+        details={
+            "pairs": pair_names,
+            "worst_pairs": worst,
+            "columns": {"pair_depth": ["/".join(p) for p in pair_names]},
+        },
     )
