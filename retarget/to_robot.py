@@ -94,7 +94,9 @@ class RetargetOptions:
     in_place : "auto", "keep" or "advance"
         Treadmill clips: detect and advance ("auto"), leave, or always advance.
     contact_height_rel, contact_speed_rel : float
-        Source contact thresholds, × the source scale (m) and × scale per second.
+        Source contact thresholds, × the source scale (m) and × scale per second (the
+        speed only trims the ends of a phase: a foot arriving at 2 scale/s is not down
+        yet; a slower one is, and is held still).
     min_phase : float
         Contact phases and gaps shorter than this (s) are dropped / closed.
     foot_lock : bool
@@ -114,6 +116,10 @@ class RetargetOptions:
         Keep the robot's collision geoms apart (optimiser).
     smoothness_hz : float
         Cut-off of the optimiser's smoothness term (Hz).
+    window, overlap : int
+        The optimiser's windows (frames; :mod:`retarget.windows`).
+    iterations : int
+        Gauss–Newton iterations per window.
     unreachable_rel : float
         A frame is unreachable when its worst keypoint error exceeds this × the robot's
         leg length.
@@ -127,7 +133,7 @@ class RetargetOptions:
     fps: float | None = None
     in_place: str = "auto"
     contact_height_rel: float = 0.06
-    contact_speed_rel: float = 0.5
+    contact_speed_rel: float = 2.0
     min_phase: float = 0.07
     foot_lock: bool = True
     lock_radius_rel: float = 0.1
@@ -137,6 +143,9 @@ class RetargetOptions:
     velocity_limit: float = 25.0
     self_collision: bool = True
     smoothness_hz: float = 6.0
+    window: int = 128
+    overlap: int = 16
+    iterations: int = 5
     unreachable_rel: float = 0.15
     qpos_ref: tuple[float, ...] | None = None
     progress: bool = False
@@ -726,7 +735,7 @@ def refine_robot(
         GeometryPoints,
         VelocityLimits,
     )
-    from retarget.optimize import Problem
+    from retarget.optimize import Problem, SolverOptions
     from retarget.refine import Keypoints, RefineOptions, build_problem
     from retarget.windows import evaluate, solve_windows
 
@@ -742,6 +751,9 @@ def refine_robot(
         self_collision=opt.self_collision,
         anchors="input",
         reports=False,
+        window=opt.window,
+        overlap=opt.overlap,
+        solver=SolverOptions(max_iterations=opt.iterations),
     )
     base, _ = build_problem(
         model, qpos_init, problem.fps, contacts=schedule, keypoints=kp, options=ropt
