@@ -542,21 +542,22 @@ def fit_scale(
 
 
 def _foot_points(mapping: Mapping, model: mujoco.MjModel, pts: Any) -> list[int]:
-    """For each foot, the first point on the foot body or below it (the ankle)."""
+    """For each foot, the first point on the foot body (or below it) that follows one of
+    the foot's source points (an ankle, not a quadruped's knee on its calf); failing
+    that, the first point on or below the foot body."""
     out = []
     for f in mapping.feet:
         fb = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f.robot)
-        cands = []
+        below = []
         for k in range(len(pts)):
             b = int(pts.bodies[k])
-            depth = 0
             while b not in (0, fb):
                 b = int(model.body_parentid[b])
-                depth += 1
             if b == fb:
-                cands.append((depth, k))
-        if cands:
-            out.append(min(cands)[1])
+                below.append(k)
+        follows = [k for k in below if mapping.points[k].source in f.source]
+        if follows or below:
+            out.append((follows or below)[0])
     return out
 
 
