@@ -299,9 +299,13 @@ def test_two_feet_support_polygon_and_lowest_geometry():
     d.qpos[:] = q[0]
     mujoco.mj_kinematics(m, d)
     mujoco.mj_comPos(m, d)
-    expect_mm = 1000 * (d.subtree_com[1, 0] - 0.3)
-    assert expect_mm == pytest.approx(1000 * 0.3 / 11, rel=1e-9)
-    assert r.summary["com_outside_support_mm_max"] == pytest.approx(expect_mm, rel=1e-9)
+    ahead_mm = 1000 * (d.subtree_com[1, 0] - 0.3)
+    assert ahead_mm == pytest.approx(1000 * 0.3 / 11, rel=1e-9)
+    # 27 mm ahead of the line between the foot centres, but over the 10 cm-long soles:
+    # the footprint holds it; the foot centres alone (support="points") do not
+    assert r.summary["com_outside_support_mm_max"] == 0.0
+    r_pts = dynamics.run(ctx, contact_bodies=feet, support="points")
+    assert r_pts.summary["com_outside_support_mm_max"] == pytest.approx(ahead_mm, rel=1e-4)
     # a tilted box stands on its lowest corner
     q2 = q.copy()
     mujoco.mju_axisAngle2Quat(q2[0, 3:7], np.array([1.0, 1.0, 0.0]) / np.sqrt(2), 0.1)
@@ -348,32 +352,90 @@ def test_bad_input():
         dynamics.body_contact_points(ctx, [1], "toes")
 
 
-def test_support_distance_vectorised_matches_hull():
-    # triangle-cover + segment distances (vectorised) against the monotone-chain hull
-    rng = np.random.default_rng(5)
-    T, B = 300, 6
+def _bound(pts, c):
+    """The documented accuracy of support_distance: 1.9e-4 of the farthest point."""
+    return 1.9e-4 * np.linalg.norm(pts - c, axis=-1).max()
+
+
+@pytest.mark.parametrize("B", [1, 2, 6, 40])
+def test_support_distance_vectorised_matches_hull(B):
+    # support-function search (vectorised) against the monotone-chain hull
+    rng = np.random.default_rng(5 + B)
+    T = 400
     pts = rng.normal(size=(T, B, 2))
-    on = rng.random((T, B)) < 0.5
-    c = rng.normal(size=(T, 2)) * 1.5
+    on = rng.random((T, B)) < 0.6
+    c = rng.normal(size=(T, 2)) * (1.5 if B > 2 else 0.5)
     got = dynamics.support_distance(pts, on, c)
     for t in range(T):
         if not on[t].any():
             assert np.isnan(got[t])
+            continue
+        exact = dynamics.distance_outside_hull(pts[t, on[t]], c[t])
+        if exact == 0.0:
+            assert got[t] == 0.0  # inside is exactly inside
         else:
-            assert got[t] == pytest.approx(
-                dynamics.distance_outside_hull(pts[t, on[t]], c[t]), abs=1e-12
-            )
-    assert np.sum(got == 0) > 20 and np.sum(got > 0) > 100  # both cases exercised
+            assert got[t] == pytest.approx(exact, abs=_bound(pts[t, on[t]], c[t]))
+    if B > 2:
+        assert np.sum(got == 0) > 20 and np.sum(got > 0) > 100  # both cases exercised
 
 
-def test_support_distance_many_points():
-    # more than 12 contact points per frame: the per-frame hull path (a spider's feet, a snake)
-    rng = np.random.default_rng(6)
-    pts = rng.normal(size=(20, 14, 2))
-    on = np.ones((20, 14), bool)
-    c = rng.normal(size=(20, 2)) * 3
-    got = dynamics.support_distance(pts, on, c)
-    sub = dynamics.support_distance(pts[:, :12], on[:, :12], c)  # the triangle path
-    assert np.all(got <= sub + 1e-12)  # more support points: never further outside
-    for t in range(20):
-        assert got[t] == pytest.approx(dynamics.distance_outside_hull(pts[t], c[t]), abs=1e-12)
+def test_support_distance_near_a_long_edge():
+    # just outside the middle of a 30 cm edge, the hardest case for sampled directions
+    sq = np.array([[0.0, 0.0], [0.3, 0.0], [0.3, 0.1], [0.0, 0.1]])
+    for gap in (1e-4, 1e-3, 0.01):
+        c = np.array([[0.15, -gap]])
+        got = dynamics.support_distance(sq[None], np.ones((1, 4), bool), c)[0]
+        assert got == pytest.approx(gap, abs=_bound(sq, c[0]))
+
+
+def capsule_foot(r=0.03, half=0.1, fromto=None, com_xy=(0.0, 0.0)):
+    """A heavy ball 1 m up above ``com_xy`` and a light capsule foot on the floor."""
+    spec = mujoco.MjSpec()
+    spec.option.gravity = [0.0, 0.0, -G]
+    root = spec.worldbody.add_body(name="pelvis", pos=[com_xy[0], com_xy[1], 1.0])
+    root.add_freejoint()
+    root.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.05, 0, 0], mass=10.0)
+    foot = root.add_body(name="foot", pos=[-com_xy[0], -com_xy[1], -1.0])
+    ft = fromto if fromto is not None else [-half, 0, r, half, 0, r]
+    foot.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=ft, size=[r, 0, 0], mass=1e-6)
+    return spec.compile()
+
+
+@pytest.mark.parametrize(
+    "com_xy,band,expect",
+    [
+        ((-0.09, 0.0), 0.04, 0.0),  # over the heel end: inside (one lowest point would not be)
+        ((0.0, 0.05), 0.04, 0.05 - 0.03),  # beside the sole: band >= r, half-width r
+        ((0.0, 0.05), 0.01, 0.05 - np.sqrt(2 * 0.03 * 0.01 - 0.01**2)),  # thinner band
+        ((0.2, 0.0), 0.04, 0.2 - 0.1 - 0.03),  # beyond the toe cap
+    ],
+)
+def test_footprint_of_a_flat_capsule(com_xy, band, expect):
+    m = capsule_foot(com_xy=com_xy)
+    ctx = CheckContext(m, still(m, 4, xyz=(com_xy[0], com_xy[1], 1.0)), 30.0)
+    foot = m.body("foot").id
+    r = dynamics.run(
+        ctx, contact_bodies=[foot], in_contact=np.ones((4, 1), bool), contact_height=band
+    )
+    assert r.summary["com_outside_support_mm_max"] == pytest.approx(
+        1000 * expect, abs=1000 * 2e-4 * 0.2 + 1e-9
+    )
+
+
+def test_footprint_of_a_capsule_on_its_end():
+    # a capsule standing upright: only the disk where its lower cap dips into the band
+    r, band = 0.03, 0.01
+    rho = np.sqrt(2 * r * band - band**2)
+    m = capsule_foot(fromto=[0, 0, r, 0, 0, r + 0.2], com_xy=(0.05, 0.0))
+    ctx = CheckContext(m, still(m, 3, xyz=(0.05, 0.0, 1.0)), 30.0)
+    foot = m.body("foot").id
+    xy, mask = dynamics.support_footprint(ctx, [foot], np.ones((3, 1), bool), band)
+    inside = xy[0][mask[0]]
+    np.testing.assert_allclose(np.linalg.norm(inside, axis=1).max(), rho, atol=1e-12)
+    r1 = dynamics.run(
+        ctx, contact_bodies=[foot], in_contact=np.ones((3, 1), bool), contact_height=band
+    )
+    # a rim point faces the centre of mass (x): the gap is 5 cm - rho, to the search's
+    # accuracy (1.9e-4 of the farthest point)
+    got = r1.summary["com_outside_support_mm_max"] / 1000
+    assert got == pytest.approx(0.05 - rho, abs=1.9e-4 * (0.05 + rho))

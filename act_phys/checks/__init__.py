@@ -192,13 +192,17 @@ def check(
     dyn = _optional_family("dynamics")
     if dyn is not None:
         low = contact.lowest_geometry(ctx, bodies)
+        dkw: dict[str, Any] = {
+            "contact_height": opt.absolute("contact_height", ctx.scale),
+            **dict(fo.get("dynamics", {})),
+        }
         results.append(
             dyn.run(
                 ctx,
                 contact_bodies=[int(b) for b in bodies],
                 in_contact=c.series["in_contact"],
                 contact_points=np.asarray(low.point),
-                **dict(fo.get("dynamics", {})),
+                **dkw,
             )
         )
     smooth = _optional_family("smoothness")

@@ -45,17 +45,23 @@ edge it admits friction up to ``mu``, midway between edges only up to
 ``mu cos(pi / cone_edges)`` (0.924 mu for 8 edges).
 
 Centre of mass and support. In frames with at least one in-contact body, the ground
-projection of the centre of mass against the convex hull of the in-contact points'
-ground projections: the distance outside it (0 inside), mm. With one contact point
-the hull is that point, with two a segment. This is the static-balance criterion; it
-says nothing about dynamic balance (that is the residual torque).
+projection of the centre of mass against the support region: the convex hull of the
+floor projection of every part of the in-contact bodies' geometry that lies within the
+contact height of the floor (:func:`support_footprint`) — for a foot capsule lying flat,
+its whole sole from heel to toe and as wide as the capsule; for a capsule standing on
+one end, the disk where that end dips into the contact band. The distance outside it
+(0 inside), mm. One point per body (its lowest point) would reduce a flat foot to a
+single end and two feet side by side to a thin quadrilateral: on CMU 01_01 at quiet
+stance (frames 0-200) that reading puts the centre of mass 18.5 mm (median) outside,
+the footprint 0 mm. This is the static-balance criterion; it says nothing about
+dynamic balance (that is the residual torque), so walking, turning and landing frames
+are legitimately outside.
 """
 
 from __future__ import annotations
 
 import copy
 from collections.abc import Sequence
-from itertools import combinations
 
 import mujoco
 import numpy as np
@@ -63,7 +69,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import nnls
 
 from act_phys.checks.base import CONTACT_SITE_PREFIX, CheckContext, FamilyResult
-from act_phys.checks.contact import lowest_geometry
+from act_phys.checks.contact import body_geoms, lowest_geometry
 from act_phys.errors import InputError
 
 __all__ = [
@@ -75,6 +81,7 @@ __all__ = [
     "run",
     "solve_grf",
     "support_distance",
+    "support_footprint",
 ]
 
 NAME = "dynamics"
@@ -233,46 +240,140 @@ def support_distance(
     points: NDArray[np.float64], on: NDArray[np.bool_], c: NDArray[np.float64]
 ) -> NDArray[np.float64]:
     """(T,) distance of ``c`` (T, 2) outside the convex hull of the in-contact ``points``
-    (T, B, 2), in the units of the input; NaN in frames with no point in contact.
+    (T, N, 2), in the units of the input; NaN in frames with no point in contact.
 
-    Vectorised over the frames sharing a contact set: the point is inside the hull when
-    it is inside a triangle of three of the points (Carathéodory), and otherwise its
-    distance to the hull is its distance to the nearest segment between two points
-    (every hull edge is such a segment, and the others lie inside the hull).
+    Vectorised over frames by the hull's support function ``h(u) = max_i u·p_i``: the
+    distance of ``c`` outside a convex set is ``max(0, max_u u·c - h(u))`` over unit
+    directions ``u``. The maximum is found on 64 directions, then refined three times
+    by 16 directions across the two coarse steps around the best (for ``c`` outside,
+    ``u·c - h(u)`` has a single maximum, so the best sample is within one step of it):
+    the last step is 1.9e-4 rad, so the result is exact to ``1.9e-4`` times the
+    distance to the farthest point (0.03 mm for a 15 cm foot) and 0 inside.
     """
+    P = np.asarray(points, dtype=np.float64)
+    on = np.asarray(on, dtype=bool)
+    c = np.asarray(c, dtype=np.float64)
     T = on.shape[0]
     out = np.full(T, np.nan)
-    for frames, sel in _patterns(on):
-        P = points[frames][:, sel]  # (Tg, n, 2)
-        q = c[frames]
-        n = sel.size
-        if n == 1:
-            out[frames] = np.linalg.norm(q - P[:, 0], axis=1)
-            continue
-        if n > 12:  # too many triangles: hull per frame
-            for k, t in enumerate(frames):
-                out[t] = distance_outside_hull(P[k], q[k])
-            continue
-        i, j = np.triu_indices(n, 1)
-        a, ab = P[:, i], P[:, j] - P[:, i]  # (Tg, npairs, 2)
-        s = np.einsum("tpk,tpk->tp", q[:, None] - a, ab)
-        s = np.clip(s / np.maximum(np.einsum("tpk,tpk->tp", ab, ab), 1e-300), 0.0, 1.0)
-        d = np.linalg.norm(q[:, None] - a - s[..., None] * ab, axis=2).min(axis=1)
-        if n >= 3:
-            tri = np.array(list(combinations(range(n), 3)))
-            v0, v1, v2 = P[:, tri[:, 0]], P[:, tri[:, 1]], P[:, tri[:, 2]]
-            q3 = q[:, None]
-            c0 = _cross2(v1 - v0, q3 - v0)
-            c1 = _cross2(v2 - v1, q3 - v1)
-            c2 = _cross2(v0 - v2, q3 - v2)
-            inside = ((c0 >= 0) & (c1 >= 0) & (c2 >= 0)) | ((c0 <= 0) & (c1 <= 0) & (c2 <= 0))
-            d = np.where(inside.any(axis=1), 0.0, d)
-        out[frames] = d
+    rows = np.flatnonzero(on.any(axis=1))
+    if rows.size == 0:
+        return out
+    Pr = P[rows] - c[rows, None, :]  # points relative to c: f(u) = -max_i u·(p_i - c)
+    mask = on[rows]
+    theta = 2.0 * np.pi * np.arange(_DIRECTIONS) / _DIRECTIONS  # (K,)
+    best_t, best_f = _support_gap(Pr, mask, np.broadcast_to(theta, (rows.size, theta.size)))
+    step = 2.0 * np.pi / _DIRECTIONS
+    for _ in range(_REFINEMENTS):
+        grid = best_t[:, None] + np.linspace(-step, step, _REFINE)[None, :]
+        t2, f2 = _support_gap(Pr, mask, grid)
+        better = f2 > best_f
+        best_t = np.where(better, t2, best_t)
+        best_f = np.maximum(f2, best_f)
+        step = 2.0 * step / (_REFINE - 1)
+    out[rows] = np.maximum(best_f, 0.0)
     return out
 
 
-def _cross2(u: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
-    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+#: Directions of the coarse support-function search, refinements and their samples.
+_DIRECTIONS = 64
+_REFINEMENTS = 3
+_REFINE = 16
+
+
+def _support_gap(
+    rel: NDArray[np.float64], mask: NDArray[np.bool_], theta: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Best of the directions ``theta`` (T, K): ``min_i -u·(p_i - c)`` over the masked
+    points ``rel`` (T, N, 2) = ``u·c - h(u)``; returns its angle and value per frame."""
+    ux, uy = np.cos(theta), np.sin(theta)  # (T, K)
+    proj = rel[..., 0, None] * ux[:, None, :] + rel[..., 1, None] * uy[:, None, :]  # (T,N,K)
+    proj = np.where(mask[..., None], proj, -np.inf)
+    f = -proj.max(axis=1)  # (T, K)
+    k = np.argmax(f, axis=1)
+    idx = np.arange(theta.shape[0])
+    return theta[idx, k], f[idx, k]
+
+
+def support_footprint(
+    ctx: CheckContext,
+    bodies: Sequence[int],
+    on: NDArray[np.bool_],
+    height: float,
+    points: NDArray[np.float64] | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """The support region of each frame as points on the floor.
+
+    Per in-contact body, the floor projection of the part of its geometry (its
+    collision geoms, :func:`act_phys.checks.contact.body_geoms`) within ``height`` of
+    the floor: a sphere or capsule contributes, at its end centres and the middle of its
+    axis, the disk in which its ball of radius ``r`` dips into the band (radius
+    ``sqrt(2 r d - d²)`` for a dip ``d < r``, else ``r``; 8 points on its rim); a box or
+    mesh its corners / hull vertices inside the band; any other geom its lowest point.
+    The body's contact point (``points``, default its lowest point) is always included,
+    so a body in contact has support even without geometry.
+
+    Parameters
+    ----------
+    bodies : (B,) contact body ids
+    on : (T, B) bool, which bodies are in contact
+    height : thickness of the contact band above the floor, m
+    points : (T, B, 3) contact points, world, m (default: the lowest points)
+
+    Returns
+    -------
+    xy : (T, N, 2) floor projections, world, m
+    mask : (T, N) bool, which of them support the body in that frame
+    """
+    m = ctx.model
+    T = ctx.num_frames
+    top = ctx.floor_height + float(height)
+    on = np.asarray(on, dtype=bool)
+    if points is None:
+        points = lowest_geometry(ctx, bodies).point
+    xy: list[NDArray] = [np.asarray(points)[..., :2]]
+    masks: list[NDArray] = [on]
+    geoms = [(i, int(g)) for i, b in enumerate(bodies) for g in body_geoms(m, int(b))]
+    if geoms:
+        gid = np.asarray([g for _, g in geoms], dtype=np.int64)
+        gx, gm = ctx._compose(m.geom_bodyid[gid], m.geom_pos[gid], m.geom_quat[gid])
+        assert gm is not None
+        R = gm.reshape(T, len(gid), 3, 3)
+        ring = np.stack([np.cos(_RING), np.sin(_RING)], axis=1)  # (8, 2)
+        for k, (i, g) in enumerate(geoms):
+            typ = int(m.geom_type[g])
+            size = m.geom_size[g]
+            c, Rg = gx[:, k], R[:, k]
+            if typ in (_SPHERE, _CAPSULE):
+                r = float(size[0])
+                half = float(size[1]) if typ == _CAPSULE else 0.0
+                for s in (-1.0, 0.0, 1.0) if half > 0 else (0.0,):
+                    centre = c + s * half * Rg[:, :, 2]
+                    dip = np.clip(top - (centre[:, 2] - r), 0.0, None)
+                    rho = np.sqrt(
+                        np.clip(2.0 * r * np.minimum(dip, r) - np.minimum(dip, r) ** 2, 0.0, None)
+                    )
+                    pts = centre[:, None, :2] + rho[:, None, None] * ring[None]
+                    xy.append(pts)
+                    masks.append(np.repeat((on[:, i] & (dip > 0))[:, None], len(ring), axis=1))
+            elif typ in (_BOX, _MESH):
+                if typ == _BOX:
+                    local = _CORNERS * size
+                else:
+                    from act_phys.checks.contact import _hull_vertices
+
+                    local = _hull_vertices(m, int(m.geom_dataid[g]))
+                world = c[:, None, :] + np.einsum("tij,vj->tvi", Rg, local)
+                xy.append(world[..., :2])
+                masks.append(on[:, i, None] & (world[..., 2] <= top))
+    return np.concatenate(xy, axis=1), np.concatenate(masks, axis=1)
+
+
+_RING = 2.0 * np.pi * np.arange(8) / 8
+_CORNERS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+_SPHERE = int(mujoco.mjtGeom.mjGEOM_SPHERE)
+_CAPSULE = int(mujoco.mjtGeom.mjGEOM_CAPSULE)
+_BOX = int(mujoco.mjtGeom.mjGEOM_BOX)
+_MESH = int(mujoco.mjtGeom.mjGEOM_MESH)
 
 
 # ---------------------------------------------------------------------------- the check
@@ -299,6 +400,7 @@ def run(
     mu: float = 0.8,
     cone_edges: int = 8,
     contact_height: float | None = None,
+    support: str = "footprint",
 ) -> FamilyResult:
     """Residual external wrench of a motion after ground reaction forces, per frame.
 
@@ -321,7 +423,11 @@ def run(
     cone_edges : int
         Edges of the friction pyramid (>= 3).
     contact_height : float, optional
-        Only used without ``in_contact``; default 3 % of ``ctx.scale``, m.
+        Height of the contact band above the floor, m (default 3 % of ``ctx.scale``):
+        labels contact without ``in_contact``, and bounds the support footprint.
+    support : ``"footprint"`` (the geometry within the contact band,
+        :func:`support_footprint`) or ``"points"`` (only the contact points): the support
+        region the centre of mass is measured against.
 
     Returns
     -------
@@ -394,9 +500,11 @@ def run(
             raise InputError(f"contact_points must have shape ({T}, {B}, 3), got {pts.shape}")
         if not np.all(np.isfinite(pts)):
             raise InputError("contact_points must be finite")
+    if support not in ("footprint", "points"):
+        raise InputError(f"support must be 'footprint' or 'points', got {support!r}")
+    h = 0.03 * L if contact_height is None else float(contact_height)
+    thresholds["contact_height_m"] = h
     if in_contact is None:
-        h = 0.03 * L if contact_height is None else float(contact_height)
-        thresholds["contact_height_m"] = h
         on = pts[:, :, 2] - ctx.floor_height <= h
     else:
         on = np.asarray(in_contact)
@@ -448,10 +556,14 @@ def run(
     tr = np.linalg.norm(res_t, axis=1) / (weight * L)
 
     # Centre of mass against the support polygon ----------------------------------------
-    support = on.any(axis=1)
-    outside = 1000.0 * support_distance(pts[:, :, :2], on, com[:, :2])
-    ns = int(support.sum())
-    out_s = outside[support]
+    support_any = on.any(axis=1)
+    if support == "footprint":
+        fxy, fmask = support_footprint(ctx, bodies, on, h, pts)
+    else:
+        fxy, fmask = pts[:, :, :2], on
+    outside = 1000.0 * support_distance(fxy, fmask, com[:, :2])
+    ns = int(support_any.sum())
+    out_s = outside[support_any]
 
     summary: dict[str, float | int | None] = {
         "residual_force_ratio_mean": float(fr.mean()),
@@ -477,13 +589,14 @@ def run(
         "residual_torque_ratio": tr,
         "com": com,
         "com_outside_support_mm": outside,
-        "support": support,
+        "support": support_any,
     }
     details = {
         "root_joint": m.joint(jroot).name,
         "contact_bodies": [m.body(b).name for b in bodies],
         "contact_frames": {m.body(b).name: int(on[:, i].sum()) for i, b in enumerate(bodies)},
         "torque_about": "centre of mass of the root subtree, world frame",
+        "support_region": support,
     }
     return FamilyResult(
         NAME, series=series, summary=summary, thresholds=thresholds, details=details
