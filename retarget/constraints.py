@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import copy
 import itertools
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import mujoco
 import numpy as np
@@ -146,6 +146,9 @@ class ContactOptions:
         fraction of scale (0.1), heights are measured from that lowest body instead: a
         character hovering over the floor (floating) keeps its contact schedule and is
         pulled down; a real jump (feet higher than that) is left in the air
+    still_rel : ... provided that lowest body is at rest: its lowest point moves slower
+        than this fraction of scale per second (0.1, the checks' skate speed); feet in a
+        jump's flight travel with the body
     snap_rel : a phase whose mean height (over the floor, or over the lowest body when
         floating) is within this fraction of scale (0.01) is put *at* the floor (its lowest
         geometry held at floor height); a body hovering higher in its phase, as the ankle
@@ -156,6 +159,7 @@ class ContactOptions:
 
     height_rel: float = 0.03
     float_rel: float = 0.1
+    still_rel: float = 0.1
     snap_rel: float = 0.01
     min_frames: int = 3
     fill_gaps: int = 1
@@ -169,29 +173,37 @@ def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
 
 @dataclass(frozen=True, eq=False)
 class ContactSchedule:
-    """Which contact bodies touch the floor when, and where.
+    """Which contact bodies touch the floor when, and where they are planted.
+
+    Contact bodies of one limb end (a body and its contact-body ancestors or
+    descendants, like an ankle above a paw, or a foot and its toes) form a *group*. A
+    group is in contact while any member is; during each such phase one body-fixed point
+    is planted: the group's lowest point at the middle of the phase, on whichever member
+    carries it. Planting one point per limb end (not one per member) leaves the limb
+    free to roll about it, and cannot ask two rigidly linked points for incompatible
+    positions.
 
     Attributes
     ----------
-    bodies : (B,) body ids
-    in_contact : (T, B) bool
-    phase : (T, B) int, phase index (−1 outside contact)
-    local : (T, B, 3) the phase's contact point in the body's frame, m
-    anchor : (T, B, 3) its world target: the phase's horizontal position, z = floor
-    snap : (T, B) bool, in contact with the lowest geometry held at floor height
+    bodies : (B,) body ids; names : their names
+    group : (B,) int, group of each body
+    in_contact : (T, B) bool, per-body contact as detected (heights)
+    pin : (T, B) bool, frames in which body b carries its group's planted point
+    phase : (T, B) int, index of that phase (−1 where not pinned)
+    local : (T, B, 3) the planted point in the body's frame, m (where pinned)
+    anchor : (T, B, 3) its world target: x, y of the phase, z = floor (where pinned)
+    snap : (T, B) bool, pinned frames in which the group's lowest geometry is held at
+        floor height (a phase hovering higher is planted but keeps its height)
     floor : floor height, m
-    group : (B,) int, contact bodies of one limb end (a body and its contact-body
-        ancestors or descendants, like an ankle above a paw) share a group: the snapped
-        height is the lowest geometry of the whole group, since either member may be
-        the one that touches
     """
 
     bodies: NDArray[np.int64]
     in_contact: NDArray[np.bool_]
+    pin: NDArray[np.bool_]
     phase: NDArray[np.int64]
     local: Array
     anchor: Array
-    snap: NDArray[np.bool_] | None = None
+    snap: NDArray[np.bool_]
     floor: float = 0.0
     names: tuple[str, ...] = field(default=())
     group: NDArray[np.int64] | None = None
@@ -202,19 +214,23 @@ class ContactSchedule:
         if grp.shape != (B,):
             raise InputError(f"ContactSchedule.group must be ({B},), got {grp.shape}")
         object.__setattr__(self, "group", grp)
-        for name, shape in (("phase", (T, B)), ("local", (T, B, 3)), ("anchor", (T, B, 3))):
+        shapes = {
+            "pin": (T, B),
+            "phase": (T, B),
+            "local": (T, B, 3),
+            "anchor": (T, B, 3),
+            "snap": (T, B),
+        }
+        for name, shape in shapes.items():
             if np.shape(getattr(self, name)) != shape:
                 raise InputError(
                     f"ContactSchedule.{name} must be {shape}, got {np.shape(getattr(self, name))}"
                 )
         if np.shape(self.bodies) != (B,):
             raise InputError(f"ContactSchedule.bodies must be ({B},)")
-        snap = (
-            np.asarray(self.in_contact, bool) if self.snap is None else np.asarray(self.snap, bool)
-        )
-        if snap.shape != (T, B):
-            raise InputError(f"ContactSchedule.snap must be {(T, B)}, got {snap.shape}")
-        object.__setattr__(self, "snap", snap & np.asarray(self.in_contact, bool))
+        pin = np.asarray(self.pin, bool)
+        object.__setattr__(self, "pin", pin)
+        object.__setattr__(self, "snap", np.asarray(self.snap, bool) & pin)
 
     @property
     def num_frames(self) -> int:
@@ -222,26 +238,29 @@ class ContactSchedule:
 
     def slice(self, start: int, stop: int) -> ContactSchedule:
         s = slice(start, stop)
-        return ContactSchedule(
-            self.bodies,
-            self.in_contact[s],
-            self.phase[s],
-            self.local[s],
-            self.anchor[s],
-            self.floor,
-            self.names,
+        return replace(
+            self,
+            in_contact=self.in_contact[s],
+            pin=self.pin[s],
+            phase=self.phase[s],
+            local=self.local[s],
+            anchor=self.anchor[s],
+            snap=self.snap[s],
         )
 
     def phases(self) -> list[tuple[int, int, int]]:
-        """(body column, start, stop) of every phase."""
+        """(body column, start, stop) of every planted phase."""
         out = []
         for b in range(self.in_contact.shape[1]):
-            out.extend((b, a, e) for a, e in _runs(self.in_contact[:, b]))
+            ph = np.where(self.pin[:, b], self.phase[:, b], -1)
+            for k in np.unique(ph[ph >= 0]):
+                f = np.flatnonzero(ph == k)
+                out.append((b, int(f[0]), int(f[-1]) + 1))
         return out
 
     def with_anchors_from(self, model: mujoco.MjModel, qpos: ArrayLike) -> ContactSchedule:
         """The same phases and points with each anchor re-estimated as the phase mean of
-        the contact point's horizontal position along ``qpos``."""
+        the planted point's horizontal position along ``qpos``."""
         from retarget.optimize import Sweep
 
         fr = Sweep(model, threads=1)(np.asarray(qpos, dtype=np.float64), jac=False)
@@ -249,9 +268,7 @@ class ContactSchedule:
         for b, a, e in self.phases():
             x = fr.points(np.arange(a, e), np.full(e - a, self.bodies[b]), self.local[a:e, b])
             anchor[a:e, b, :2] = x[:, :2].mean(axis=0)
-        return ContactSchedule(
-            self.bodies, self.in_contact, self.phase, self.local, anchor, self.floor, self.names
-        )
+        return replace(self, anchor=anchor)
 
     @classmethod
     def detect(
@@ -269,7 +286,8 @@ class ContactSchedule:
 
         Parameters
         ----------
-        bodies : contact body names (default: :func:`act_phys.checks.contact.resolve_contact_bodies`)
+        bodies : contact body names (default:
+            :func:`act_phys.checks.contact.resolve_contact_bodies`)
         floor : floor height, m
         scale : character scale, m (default: the model's)
         """
@@ -281,14 +299,16 @@ class ContactSchedule:
         ids, _ = resolve_contact_bodies(model, bodies)
         T, B = ctx.num_frames, len(ids)
         names = tuple(model.body(int(b)).name for b in ids)
+        zb = np.zeros((T, B), bool)
         if B == 0:
-            z = np.zeros((T, 0))
             return cls(
                 ids,
-                z.astype(bool),
-                z.astype(np.int64),
+                zb,
+                zb,
+                zb.astype(np.int64),
                 np.zeros((T, 0, 3)),
                 np.zeros((T, 0, 3)),
+                zb,
                 float(floor),
                 names,
             )
@@ -296,37 +316,20 @@ class ContactSchedule:
         h = low.height - floor
         h_c = opt.height_rel * ctx.scale
         lowest = h.min(axis=1)
-        base = np.where((lowest > 0) & (lowest <= opt.float_rel * ctx.scale), lowest, 0.0)
-        mask = (h - base[:, None]) <= h_c
-        for b in range(B):
-            col = mask[:, b]
-            runs = _runs(col)
-            for (_, e0), (a1, _) in itertools.pairwise(runs):
-                if a1 - e0 <= opt.fill_gaps:
-                    col[e0:a1] = True
-            for a, e in _runs(col):
-                if e - a < opt.min_frames:
-                    col[a:e] = False
-        phase = np.full((T, B), -1, np.int64)
-        local = np.zeros((T, B, 3))
-        anchor = np.zeros((T, B, 3))
-        snap = np.zeros((T, B), bool)
+        # Floating: every contact body above the floor, the lowest within float_rel and
+        # at rest (its lowest point moves slower than the skate speed). A jump's flight,
+        # in which the feet travel with the body, is not floating.
+        arg = np.argmin(h, axis=1)
+        speed = np.linalg.norm(_point_velocity(ctx, low), axis=-1)[np.arange(T), arg]
+        still = speed <= opt.still_rel * ctx.scale
+        base = np.where((lowest > 0) & (lowest <= opt.float_rel * ctx.scale) & still, lowest, 0.0)
+        # Penetrating: heights from the lowest body too, so that a body sunk into the
+        # floor does not make its swinging limbs look grounded.
+        base = np.where(lowest < 0, lowest, base)
         rel = h - base[:, None]
-        R = ctx.xmat.reshape(T, -1, 3, 3)
-        k = 0
+        mask = rel <= h_c
         for b in range(B):
-            bid = int(ids[b])
-            for a, e in _runs(mask[:, b]):
-                m = (a + e - 1) // 2
-                p = low.point[m, b]
-                loc = R[m, bid].T @ (p - ctx.xpos[m, bid])
-                x = ctx.xpos[a:e, bid] + np.einsum("tij,j->ti", R[a:e, bid], loc)
-                phase[a:e, b] = k
-                local[a:e, b] = loc
-                anchor[a:e, b, :2] = x[:, :2].mean(axis=0)
-                anchor[a:e, b, 2] = floor
-                snap[a:e, b] = float(np.mean(rel[a:e, b])) <= opt.snap_rel * ctx.scale
-                k += 1
+            _clean_runs(mask[:, b], opt)
         # Groups: contact bodies linked by the parent relation (through any bodies).
         group = np.arange(B)
         pos = {int(b): i for i, b in enumerate(ids)}
@@ -337,7 +340,99 @@ class ContactSchedule:
                     group[group == group[i]] = group[pos[a]]
                     break
                 a = int(model.body_parentid[a])
-        return cls(ids, mask, phase, local, anchor, snap, float(floor), names, group)
+        pin = np.zeros((T, B), bool)
+        snap = np.zeros((T, B), bool)
+        phase = np.full((T, B), -1, np.int64)
+        local = np.zeros((T, B, 3))
+        anchor = np.zeros((T, B, 3))
+        R = ctx.xmat.reshape(T, -1, 3, 3)
+        k = 0
+        for gi in np.unique(group):
+            members = np.flatnonzero(group == gi)
+            gmask = mask[:, members].any(axis=1)
+            for a0, e0 in _runs(gmask):
+                # One planted point per segment of the run in which the same member is
+                # the lowest (heel, then toe): a foot rolls over onto its toes.
+                for a, e in _segments(np.argmin(rel[a0:e0, members], axis=1), opt.min_frames):
+                    a, e = a0 + a, a0 + e
+                    m = (a + e - 1) // 2
+                    b = int(members[np.argmin(rel[m, members])])
+                    bid = int(ids[b])
+                    loc = R[m, bid].T @ (low.point[m, b] - ctx.xpos[m, bid])
+                    # Only the frames around m in which this material point itself is
+                    # low: a toe that rolls up lifts the point (another one touches).
+                    x = ctx.xpos[a:e, bid] + np.einsum("tij,j->ti", R[a:e, bid], loc)
+                    lowp = (x[:, 2] - floor - base[a:e]) <= h_c
+                    i0 = i1 = m - a
+                    while i0 > 0 and lowp[i0 - 1]:
+                        i0 -= 1
+                    while i1 < e - a - 1 and lowp[i1 + 1]:
+                        i1 += 1
+                    if i1 - i0 + 1 < opt.min_frames:
+                        continue
+                    a, e, x = a + i0, a + i1 + 1, x[i0 : i1 + 1]
+                    pin[a:e, b] = True
+                    phase[a:e, b] = k
+                    local[a:e, b] = loc
+                    anchor[a:e, b, :2] = x[:, :2].mean(axis=0)
+                    anchor[a:e, b, 2] = floor
+                    snap[a:e, b] = (
+                        float(np.mean(rel[a:e, members].min(axis=1))) <= opt.snap_rel * ctx.scale
+                    )
+                    k += 1
+        return cls(ids, mask, pin, phase, local, anchor, snap, float(floor), names, group)
+
+
+def _segments(label: NDArray[np.int64], min_len: int) -> list[tuple[int, int]]:
+    """Runs of equal ``label``, runs shorter than ``min_len`` merged into the previous
+    (or next) one; returns half-open (start, stop) covering ``range(len(label))``."""
+    n = len(label)
+    if n == 0:
+        return []
+    cuts = [0, *list(np.flatnonzero(np.diff(label) != 0) + 1), n]
+    segs = [[cuts[i], cuts[i + 1]] for i in range(len(cuts) - 1)]
+    i = 0
+    while len(segs) > 1 and i < len(segs):
+        if segs[i][1] - segs[i][0] < min_len:
+            if i > 0:
+                segs[i - 1][1] = segs[i][1]
+            else:
+                segs[i + 1][0] = segs[i][0]
+            del segs[i]
+            i = max(i - 1, 0)
+        else:
+            i += 1
+    return [(a, e) for a, e in segs]
+
+
+def _point_velocity(ctx: object, low: object) -> Array:
+    """(T, B, 3) velocity (m/s) of each body's lowest material point, carried by the
+    body to t±1 (the contact check's convention, in 3-D)."""
+    xpos, xmat, fps = ctx.xpos, ctx.xmat, ctx.fps  # type: ignore[attr-defined]
+    b = low.bodies  # type: ignore[attr-defined]
+    T = xpos.shape[0]
+    if T < 2:
+        return np.zeros((T, len(b), 3))
+    x = xpos[:, b]
+    X = xmat[:, b].reshape(T, len(b), 3, 3)
+    r = np.einsum("tbji,tbj->tbi", X, low.point - x)  # type: ignore[attr-defined]
+    t = np.arange(T)
+    lo, hi = np.maximum(t - 1, 0), np.minimum(t + 1, T - 1)
+    p_hi = x[hi] + np.einsum("tbij,tbj->tbi", X[hi], r)
+    p_lo = x[lo] + np.einsum("tbij,tbj->tbi", X[lo], r)
+    return (p_hi - p_lo) / ((hi - lo) / fps)[:, None, None]
+
+
+def _clean_runs(col: NDArray[np.bool_], opt: ContactOptions) -> None:
+    """In place: close gaps of at most ``fill_gaps`` frames, drop runs shorter than
+    ``min_frames``."""
+    runs = _runs(col)
+    for (_, e0), (a1, _) in itertools.pairwise(runs):
+        if a1 - e0 <= opt.fill_gaps:
+            col[e0:a1] = True
+    for a, e in _runs(col):
+        if e - a < opt.min_frames:
+            col[a:e] = False
 
 
 class ContactConstraint(Constraint):
@@ -367,7 +462,7 @@ class ContactConstraint(Constraint):
 
     def _spec(self, fr: Frames) -> PointRowSpec:
         s = self.schedule
-        t, b = np.nonzero(s.in_contact)
+        t, b = np.nonzero(s.pin)
         n = len(t)
         body = s.bodies[b]
         frames, bodies, locals_, normals, offsets = [], [], [], [], []
@@ -439,7 +534,7 @@ class ContactConstraint(Constraint):
     def linearize(self, fr: Frames) -> Rows:
         spec = self._spec(fr)
         s = self.schedule
-        t, b = np.nonzero(s.in_contact)
+        t, b = np.nonzero(s.pin)
         B = len(s.bodies)
         base = (t * B + b) * 3
         zt, zg, *_ = self._z_rows(fr)
@@ -525,12 +620,16 @@ class _Sel:
 # =========================================================================== joint limits
 
 
+_AXES = np.array([[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0], [0, -1.0, 0], [0, 0, 1.0], [0, 0, -1.0]])
+
+
 class JointLimits(Constraint):
     """Joint ranges of ``model`` (``jnt_limited``): hinge/slide boxes, ball cones.
 
     Rows (``>= 0``): ``q − lo`` and ``hi − q`` for limited hinges and slides (exact in the
-    tangent coordinates); ``max_angle − |φ|`` for limited balls (φ the joint
-    quaternion's rotation vector; linearised through ``J_r⁻¹(φ)``). :meth:`project`
+    tangent coordinates); for limited balls (φ the joint quaternion's rotation vector,
+    linearised through ``J_r⁻¹(φ)``) ``max_angle − |φ|`` and ``max_angle − e·φ`` for the
+    six axis directions ``e``. :meth:`project`
     clips hinges and slides and scales a ball's rotation vector back into its cone, so
     after every step the limits hold exactly.
     """
@@ -586,17 +685,27 @@ class JointLimits(Constraint):
                 dof.append(d)
                 coef.append(cf)
         if Bn:
+            # The cone |φ| <= max, linearised as e·(φ + J_r⁻¹(φ) δ) <= max for the current
+            # direction e = φ/|φ| and the six axis directions: near the cone's apex the
+            # direction alone says nothing about a step across it, so the axes bound
+            # every step (the projection then takes the rest).
             phi = self._ball_phi(q)  # (T, Bn, 3)
             ang = np.linalg.norm(phi, axis=-1)
             n = phi / np.where(ang > 1e-12, ang, 1.0)[..., None]
-            g = -np.einsum("tbi,tbij->tbj", n, jr_inv(phi))  # d(max − |φ|)/dδ
-            tt = np.repeat(np.arange(T), Bn)
-            jj = np.tile(np.arange(Bn), T)
-            ids.append(2 * T * S + tt * Bn + jj)
+            J = jr_inv(phi)
+            dirs = np.concatenate((n[:, :, None], np.broadcast_to(_AXES, (T, Bn, 6, 3))), axis=2)
+            val = self.b_max[None, :, None] - np.einsum("tbki,tbi->tbk", dirs, phi)
+            val[:, :, 0] = self.b_max - ang
+            g = -np.einsum("tbki,tbij->tbkj", dirs, J)
+            g[:, :, 0] *= (ang > 1e-9)[..., None]
+            tt = np.repeat(np.arange(T), Bn * 7)
+            jj = np.tile(np.repeat(np.arange(Bn), 7), T)
+            kk = np.tile(np.arange(7), T * Bn)
+            ids.append(2 * T * S + (tt * Bn + jj) * 7 + kk)
             frame.append(tt)
-            value.append((self.b_max - ang).ravel())
+            value.append(val.ravel())
             dof.append(self.b_v[jj][:, None] + np.arange(3))
-            coef.append(g.reshape(-1, 3) * (ang.ravel() > 1e-9)[:, None])
+            coef.append(g.reshape(-1, 3))
         if not ids:
             z = np.zeros(0, np.int64)
             return Rows(

@@ -232,6 +232,11 @@ class TreeStructure:
         own = np.zeros((self.nb, self.nv))
         own[self.dof_body, np.arange(self.nv)] = 1.0
         self._own = own
+        # (nb, nv) bool: dof j moves body b (j acts on b or an ancestor of b).
+        anc = np.zeros((self.nb, self.nv), bool)
+        for b in range(1, self.nb):
+            anc[b] = anc[self.parent[b]] | (own[b] > 0)
+        self.ancestors = anc
 
     # -------------------------------------------------------------------- sums
     def subtree_sum(self, x: Array, axis: int) -> Array:
@@ -276,6 +281,15 @@ class TreeStructure:
         """(T, nv) dof-space gradient of a twist-space one (T, nb, 6) (overwritten)."""
         self.subtree_sum(gxi, 1)
         return np.einsum("tjk,tjk->tj", cdof, gxi[:, self.dof_body])
+
+    def dof_rows(self, frame: NDArray, body: NDArray, vec: Array, cdof: Array) -> Array:
+        """(R, nv) dof-space row vectors of twist-space rows (entries (R, E), body −1 none)."""
+        ok = body >= 0
+        b = np.where(ok, body, 0)
+        fr = np.broadcast_to(frame[:, None], b.shape)
+        # a_δ[j] = Σ_e [j ∈ anc(b_e)] cdof_j · a_e
+        proj = np.einsum("rejk,rek->rej", cdof[fr], vec * ok[..., None])
+        return np.sum(proj * self.ancestors[b], axis=1)
 
     def twists(self, delta: Array, cdof: Array) -> Array:
         """(T, nb, 6) body twists ``ξ_b = Σ_{j ∈ anc(b)} cdof_j δ_j`` of (T, nv) delta."""
@@ -480,7 +494,6 @@ class NormalEquations:
         for none), weighted: Hessian ``weight · a aᵀ``, gradient ``weight · a · resid``."""
         if len(frame) == 0:
             return
-        nb = self.tree.nb
         ok = body >= 0
         v = vec * ok[..., None]
         b = np.where(ok, body, 0)
@@ -786,6 +799,8 @@ class Problem:
     terms : objective terms
     constraints : constraints
     fixed : (T,) bool, frames held at ``qpos`` (window boundary conditions)
+    frozen : (nv,) bool, dofs held at their starting values in every frame (they are
+        left out of the linear algebra, which is cubic in the free dofs)
     """
 
     model: mujoco.MjModel
@@ -794,6 +809,7 @@ class Problem:
     terms: tuple[Term, ...] = ()
     constraints: tuple[Constraint, ...] = ()
     fixed: NDArray[np.bool_] | None = None
+    frozen: NDArray[np.bool_] | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.model, mujoco.MjModel):
@@ -816,6 +832,11 @@ class Problem:
         object.__setattr__(self, "terms", tuple(self.terms))
         object.__setattr__(self, "constraints", tuple(self.constraints))
         object.__setattr__(self, "fixed", fixed)
+        nv = self.model.nv
+        frozen = np.zeros(nv, bool) if self.frozen is None else np.asarray(self.frozen, bool)
+        if frozen.shape != (nv,):
+            raise InputError(f"frozen must be ({nv},), got {frozen.shape}")
+        object.__setattr__(self, "frozen", frozen)
 
     @property
     def num_frames(self) -> int:
@@ -830,6 +851,7 @@ class Problem:
             tuple(t.slice(start, stop) for t in self.terms),
             tuple(c.slice(start, stop) for c in self.constraints),
             self.fixed[start:stop] if fixed is None else fixed,  # type: ignore[index]
+            self.frozen,
         )
 
 
@@ -852,6 +874,14 @@ class SolverOptions:
     ftol : relative merit decrease below which (with constraints met) the solve stops.
     ctol : constraint violation in tolerance units that counts as met.
     max_backtracks : step halvings before a step is given up.
+    max_expansions : working-set expansions (each one re-factorisation) per iteration.
+    warm_multipliers : start each linearisation from the previous multipliers. Off by
+        default: far from the solution they are large and stale (they were computed for
+        another linearisation) and pushed the next step far past the solution; the inner
+        iterations re-find them in a few cheap solves.
+    max_step : largest tangent step per iteration (rad, or m for translations); a longer
+        step is scaled down before the line search (the linearisation does not hold
+        that far).
     damping : Levenberg damping relative to the mean diagonal of the Hessian.
     threads : MuJoCo sweep threads (None: up to 2).
     """
@@ -864,11 +894,14 @@ class SolverOptions:
     ftol: float = 1e-4
     ctol: float = 0.1
     max_backtracks: int = 4
+    max_expansions: int = 2
+    warm_multipliers: bool = False
+    max_step: float = 0.5
     damping: float = 1e-9
     threads: int | None = None
 
     def __post_init__(self) -> None:
-        for name in ("max_iterations", "inner_iterations", "max_backtracks"):
+        for name in ("max_iterations", "inner_iterations", "max_backtracks", "max_expansions"):
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or v < 0:
                 raise InputError(f"SolverOptions.{name} must be an int >= 0, got {v!r}")
@@ -1028,7 +1061,7 @@ class _Solver:
             rows = con.linearize(fr)
             if len(rows) and np.any(self.fixed):
                 rows = rows.select(~self.fixed[rows.frame])
-            lam = self.mult.get(i, rows.ids)
+            lam = self.mult.get(i, rows.ids) if self.o.warm_multipliers else np.zeros(len(rows))
             c = rows.value / con.scale
             if con.equality:
                 work = np.ones(len(rows), bool)
@@ -1038,9 +1071,8 @@ class _Solver:
         self.timing["linearize"] += time.perf_counter() - t0
         return ne, f, groups
 
-    def _curvature(self, groups: list[_Group]) -> tuple[Array, Array]:
-        """``μ Σ_ws â âᵀ`` of the working sets, as dof blocks and the (t, t−1) diagonal."""
-        ne = NormalEquations(self.T, self.tree)
+    def _add_curvature(self, ne: NormalEquations, groups: list[_Group]) -> None:
+        """Add ``μ Σ_ws â âᵀ`` of the working sets to the system being assembled."""
         mu = self.o.penalty
         for g in groups:
             m = g.work
@@ -1053,17 +1085,33 @@ class _Solver:
                 ne.add_twist_rows(r.frame[m], r.body[m], r.vec[m] / s, w, z, grad=False)  # type: ignore[index]
             else:
                 ne.add_dof_rows(r.dof_frame[m], r.dof[m], r.coef[m] / s, w, z, grad=False)  # type: ignore[index]
-        H, _ = ne.assemble(self._cdof)
-        return H, ne.b1
+
+    def _rows_matrix(self, g: _Group, mask: NDArray[np.bool_]) -> tuple[NDArray, Array]:
+        """(frames, (R, nv) dof-space rows / scale) of a group's rows ``mask``."""
+        r, s = g.rows, g.con.scale
+        if r.body is not None:
+            a = self.tree.dof_rows(r.frame[mask], r.body[mask], r.vec[mask], self._cdof)  # type: ignore[index]
+            return r.frame[mask], a / s
+        d = r.dof[mask]  # type: ignore[index]
+        if np.any(r.dof_frame[mask] != r.frame[mask][:, None]):  # type: ignore[index]
+            raise SolverError(
+                "rows spanning frames cannot join the working set late", status="internal"
+            )
+        a = np.zeros((int(mask.sum()), self.tree.nv))
+        ok = d >= 0
+        rr = np.broadcast_to(np.arange(len(d))[:, None], d.shape)
+        np.add.at(a, (rr[ok], d[ok]), (r.coef[mask] / s)[ok])  # type: ignore[index]
+        return r.frame[mask], a
 
     def _linear_c(self, groups: list[_Group], delta: Array) -> list[Array]:
         """Each group's linearised ĉ(δ) (tolerance units) for all candidate rows."""
         xi = self.tree.twists(delta, self._cdof)
         return [(g.rows.value + g.rows.linear_values(xi, delta)) / g.con.scale for g in groups]
 
-    def _al_gradient(self, groups: list[_Group], cs: list[Array]) -> Array:
-        """½ ∇ of the AL terms at ĉ = cs: ``μ â (ĉ − λ/μ)`` (equalities),
-        ``−μ â max(0, λ/μ − ĉ)`` (inequalities)."""
+    def _al_gradient(self, groups: list[_Group], cs: list[Array], delta: Array) -> Array:
+        """½ ∇ of the AL terms at ĉ = cs — ``μ â (ĉ − λ/μ)`` (equalities),
+        ``−μ â max(0, λ/μ − ĉ)`` (inequalities) — minus ``μ â (â·δ)`` for the working-set
+        rows (their curvature is in M, whose product with δ the caller adds)."""
         gxi = np.zeros((self.T, self.tree.nb, 6))
         g = np.zeros((self.T, self.tree.nv))
         mu = self.o.penalty
@@ -1074,6 +1122,8 @@ class _Solver:
                 wr = mu * (c - grp.lam / mu)
             else:
                 wr = -mu * np.maximum(0.0, grp.lam / mu - c)
+            # â·δ = ĉ(δ) − ĉ(0)
+            wr = wr - np.where(grp.work, mu * (c - grp.rows.value / grp.con.scale), 0.0)
             m = wr != 0
             if not np.any(m):
                 continue
@@ -1112,35 +1162,38 @@ class _Solver:
         ``M = H₀ + μ Σ_ws â âᵀ`` (it bounds the AL Hessian as long as every active row is
         in the working set), each followed by a multiplier update, until the rows'
         violation is below ``inner_tol``. Rows outside the working set that the step
-        violates join it (one re-factorisation)."""
+        violates join it once (rank-one updates and one re-factorisation)."""
         t0 = time.perf_counter()
         self._cdof = fr.cdof  # type: ignore[assignment]
-        H0, g0 = ne.assemble(self._cdof)
-        b1, b2 = ne.b1, ne.b2
+        free = np.flatnonzero(~self.p.frozen)  # type: ignore[operator]
         fixed = self.fixed
+        mu = self.o.penalty
+        # One assembly: objective and working-set curvature.
+        self._add_curvature(ne, groups)
+        Mf, g0f = ne.assemble(self._cdof)
+        M = Mf[:, free][:, :, free]
+        g0 = g0f[:, free]
+        B1, B2 = ne.b1[:, free], ne.b2[:, free]
         g0[fixed] = 0.0
+        _fixed_mask_system(M, B1, B2, np.zeros_like(g0), fixed)
         self.timing["assemble"] += time.perf_counter() - t0
         info = {"factorizations": 0.0, "inner": 0.0}
-        delta = np.zeros((self.T, self.tree.nv))
-        mu = self.o.penalty
-        Hm = H0.copy()
-        b1m = b1.copy()
-        b2m = b2.copy()
-        gz = np.zeros_like(g0)
-        _fixed_mask_system(Hm, b1m, b2m, gz, fixed)  # H₀ with fixed frames pinned
-        for expand in range(3):
-            Hc, b1c = self._curvature(groups)
-            M, B1, B2 = Hm + Hc, b1m + b1c, b2m.copy()
-            _fixed_mask_system(M, B1, B2, gz, fixed)
-            system = self.factor(M, B1, B2)
+        nv = self.tree.nv
+        delta = np.zeros((self.T, nv))
+        dr = np.zeros((self.T, len(free)))
+        for expand in range(self.o.max_expansions + 1):
+            system = self.factor(M.copy(), B1, B2)
             info["factorizations"] += 1
             cs = self._linear_c(groups, delta)
             for _k in range(max(1, self.o.inner_iterations)):
                 t1 = time.perf_counter()
-                grad = BandedSystem.matvec(Hm, b1m, b2m, delta) + g0
-                grad += self._al_gradient(groups, cs)
+                # ½∇ of the model: M δ + g₀ + AL gradient − (working-set curvature) δ,
+                # since M already holds μ â âᵀ of the working set.
+                grad = BandedSystem.matvec(M, B1, B2, dr) + g0
+                grad += self._al_gradient(groups, cs, delta)[:, free]
                 grad[fixed] = 0.0
-                delta = delta - system.solve(grad)
+                dr = dr - system.solve(grad)
+                delta[:, free] = dr
                 self.counts["solves"] += 1
                 info["inner"] += 1
                 cs = self._linear_c(groups, delta)
@@ -1154,7 +1207,23 @@ class _Solver:
                             outside |= bool(np.any(~grp.work & (c < -self.o.inner_tol)))
                 self.timing["solve"] += time.perf_counter() - t1
                 if os.environ.get("REFINE_DEBUG"):
-                    print("   inner", expand, _k, worst, outside)
+                    print(
+                        "   inner",
+                        expand,
+                        _k,
+                        worst,
+                        outside,
+                        [
+                            (
+                                g.con.name,
+                                int(g.work.sum()),
+                                round(float(np.abs(c).max()) if len(c) else 0, 2),
+                            )
+                            for g, c in zip(groups, cs)
+                        ],
+                        "max|d|",
+                        float(np.abs(delta).max()),
+                    )
                 if worst < self.o.inner_tol or outside:
                     break
                 # Multipliers of the working set only: M bounds their curvature.
@@ -1163,17 +1232,25 @@ class _Solver:
                     if not grp.con.equality:
                         lam = np.maximum(lam, 0.0)
                     grp.lam = np.where(grp.work, lam, grp.lam)
-            # Inequalities the step makes active join the working set.
+            if expand == self.o.max_expansions:
+                break
+            # Inequalities the step makes active join the working set: rank-one updates
+            # of M and one more factorisation.
             added = False
             for grp, c in zip(groups, cs, strict=True):
                 if grp.con.equality or not len(c):
                     continue
                 new = ~grp.work & (c < -self.o.inner_tol)
-                if np.any(new):
-                    grp.work |= new
-                    added = True
+                if not np.any(new):
+                    continue
+                t, a = self._rows_matrix(grp, new)
+                a = a[:, free]
+                np.add.at(M, t, mu * a[:, :, None] * a[:, None, :])
+                grp.work |= new
+                added = True
             if not added:
                 break
+            _fixed_mask_system(M, B1, B2, np.zeros_like(g0), fixed)
         return delta, info
 
     # ----------------------------------------------------------------- main loop
@@ -1199,6 +1276,13 @@ class _Solver:
             delta, info = self.step(fr, groups, ne)
             # multipliers changed: merit of the current iterate at the new multipliers
             merit0 = self.merit(f, groups, None)
+            big = float(np.max(np.abs(delta), initial=0.0))
+            if os.environ.get("REFINE_DEBUG"):
+                t_, j_ = np.unravel_index(np.argmax(np.abs(delta)), delta.shape)
+                jn = self.model.joint(int(self.model.dof_jntid[j_])).name
+                print("   step max", big, "frame", t_, "dof", j_, jn)
+            if big > self.o.max_step:
+                delta = delta * (self.o.max_step / big)
             t0 = time.perf_counter()
             alpha = 1.0
             accepted = False
@@ -1207,6 +1291,8 @@ class _Solver:
                 fr_try = self.frames(q_try, jac=False)
                 f_try = float(sum(t.value(fr_try) for t in self.p.terms))
                 merit1 = self.merit(f_try, groups, fr_try)
+                if os.environ.get("REFINE_DEBUG"):
+                    print("   line search", alpha, merit0, merit1, f_try)
                 if np.isfinite(merit1) and merit1 <= merit0:
                     accepted = True
                     break

@@ -61,7 +61,15 @@ from retarget.terms import (
 )
 from retarget.windows import evaluate, solve_windows
 
-__all__ = ["Keypoints", "RefineOptions", "RefineResult", "build_problem", "refine"]
+__all__ = [
+    "Keypoints",
+    "RefineOptions",
+    "RefineResult",
+    "anchors_from_tracks",
+    "build_problem",
+    "data_weight",
+    "refine",
+]
 
 Array = NDArray[np.float64]
 
@@ -85,7 +93,8 @@ class RefineOptions:
 
     Objective
         ``track_sigma_rel``, ``track_huber`` (σ), ``track_outlier`` (σ, None: off),
-        ``keypoint_sigma_rel``, ``closeness_rel``, ``smooth_cutoff_hz`` (None: no
+        ``keypoint_sigma_rel``, ``closeness_rel``, ``closeness_max_rad`` (largest
+        rotation scale of the closeness term), ``smooth_cutoff_hz`` (None: no
         smoothness), ``lever_min_rel`` (shortest lever of a rotation, fraction of scale).
     Constraints
         ``contacts`` (use a contact schedule), ``contact`` (:class:`ContactOptions`),
@@ -109,6 +118,7 @@ class RefineOptions:
     track_outlier: float | None = 3.0
     keypoint_sigma_rel: float = 0.01
     closeness_rel: float = 0.05
+    closeness_max_rad: float = 0.2
     smooth_cutoff_hz: float | None = 6.0
     lever_min_rel: float = 0.05
     contacts: bool = True
@@ -356,11 +366,24 @@ def build_problem(
             )
         )
     lever = dof_levers(model, minimum=opt.lever_min_rel * scale)
+    # A rotation's scale is the position scale over its lever, but at most
+    # closeness_max_rad: a small distal body (a toe, an ear tip) would otherwise be
+    # nearly free, and the constraints would happily spin it instead of moving the limb.
     sig_c = opt.closeness_rel * scale / lever
-    terms.append(Closeness(model, q, sig_c))
+    rot = lever != 1.0
+    sig_c[rot] = np.minimum(sig_c[rot], opt.closeness_max_rad)
+    # The closeness reference is the input projected onto the joint ranges: a joint past
+    # its limit is an artifact to remove, not a pose to stay close to.
+    ref = JointLimits(model).project(q) if opt.joint_limits and np.any(model.jnt_limited) else q
+    terms.append(Closeness(model, ref, sig_c))
     if opt.smooth_cutoff_hz is not None and q.shape[0] >= 3:
         cut = min(opt.smooth_cutoff_hz, 0.45 * fps)
-        terms.append(Smoothness(model, smoothness_sigma(sig_c, fps, cut)))
+        # Each dof is low-passed at the cut-off relative to everything that pulls it
+        # (tracks, keypoints, closeness): the data weight per dof is the diagonal of
+        # their Gauss–Newton Hessian at the input, so tracks' noise is filtered as
+        # much as the input's own jitter.
+        w = data_weight(model, q, terms)
+        terms.append(Smoothness(model, smoothness_sigma(1.0 / np.sqrt(w), fps, cut)))
 
     cons: list[Constraint] = []
     geometry = GeometryPoints.from_model(model)
@@ -393,7 +416,103 @@ def build_problem(
                 scale=tol,
             )
         )
-    return Problem(model, q, fps, tuple(terms), tuple(cons)), info
+    problem = Problem(model, q, fps, tuple(terms), tuple(cons))
+    # Per-track robust weights from the whole clip at the input, shared by all windows
+    # (so every window and every report evaluates the same objective).
+    sw = __import__("retarget.optimize", fromlist=["Sweep"]).Sweep(model, threads=1)
+    try:
+        fr = sw(q, jac=False)
+    finally:
+        sw.close()
+    for t in problem.terms:
+        t.prepare(fr)
+    return problem, info
+
+
+def data_weight(model: mujoco.MjModel, qpos: Array, terms: list[Term], frames: int = 32) -> Array:
+    """(nv,) mean over (up to ``frames`` evenly spaced) frames of the diagonal of the
+    terms' Gauss–Newton Hessian at ``qpos`` (weight per dof, 1 / (m or rad)²)."""
+    from retarget.optimize import NormalEquations, Sweep, TreeStructure
+
+    T = qpos.shape[0]
+    idx = np.unique(np.linspace(0, T - 1, min(frames, T)).round().astype(int))
+    sw = Sweep(model, threads=1)
+    try:
+        fr = sw(qpos, jac=True)
+    finally:
+        sw.close()
+    sub = fr.slice(0, T)
+    sub = type(sub)(sub.qpos[idx], sub.xpos[idx], sub.xmat[idx], sub.cdof[idx], sub.com[idx])  # type: ignore[index]
+    ne = NormalEquations(len(idx), TreeStructure(model))
+    for t in terms:
+        # Terms are defined on the whole clip; evaluate them on the sampled frames.
+        t2 = _frames_of(t, idx)
+        t2.linearize(sub, ne)
+    H, _ = ne.assemble(sub.cdof)  # type: ignore[arg-type]
+    d = np.einsum("tii->ti", H).mean(axis=0)
+    return np.maximum(d, 1e-12)
+
+
+def anchors_from_tracks(
+    model: mujoco.MjModel, qpos: Array, schedule: ContactSchedule, tracks: PointTargets
+) -> ContactSchedule:
+    """``schedule`` with each planted point's anchor moved by the median horizontal
+    residual (target − prediction at ``qpos``) of the tracks on its limb end (tracks
+    whose dominant body is in the phase's contact group, or a body below it), over the
+    phase's frames. Tracks with a per-track weight below 0.5 (outliers) and unobserved
+    entries are left out; a phase without tracks keeps its anchor."""
+    from retarget.optimize import Sweep
+
+    sw = Sweep(model, threads=1)
+    try:
+        fr = sw(np.asarray(qpos, dtype=np.float64), jac=False)
+    finally:
+        sw.close()
+    pts = tracks.points
+    res = tracks.targets - pts.positions(fr)  # (T, K, 3)
+    seen = tracks.weights > 0
+    if tracks.track_weight is not None:
+        seen = seen & (tracks.track_weight[None, :] >= 0.5)
+    dom = pts.bodies[np.arange(len(pts)), np.argmax(pts.weights, axis=1)]
+    below = {}
+    for gi in np.unique(schedule.group):
+        members = {int(b) for b in schedule.bodies[schedule.group == gi]}
+        out = set()
+        for b in range(1, model.nbody):
+            a = b
+            while a > 0:
+                if a in members:
+                    out.add(b)
+                    break
+                a = int(model.body_parentid[a])
+        below[int(gi)] = np.asarray(sorted(out), np.int64)
+    anchor = schedule.anchor.copy()
+    for b, a, e in schedule.phases():
+        ks = np.flatnonzero(np.isin(dom, below[int(schedule.group[b])]))
+        if not len(ks):
+            continue
+        r = res[a:e][:, ks, :2][seen[a:e][:, ks]]
+        if len(r):
+            anchor[a:e, b, :2] += np.median(r, axis=0)
+    return replace(schedule, anchor=anchor)
+
+
+def _frames_of(term: Term, idx: NDArray[np.int64]) -> Term:
+    """``term`` on the frames ``idx`` (a sorted subset)."""
+    if isinstance(term, PointTargets):
+        return PointTargets(
+            term.points,
+            term.targets[idx],
+            term.weights[idx],
+            sigma=term.sigma,
+            huber=term.huber_c,
+            outlier=None,
+            name=term.name,
+        )
+    if isinstance(term, Closeness):
+        s = term.sigma if term.sigma.ndim == 1 else term.sigma[idx]
+        return Closeness(term.model, term.reference[idx], s, name=term.name)
+    raise InputError(f"cannot sample frames of a {type(term).__name__}")
 
 
 # =========================================================================== refine
@@ -495,32 +614,19 @@ def refine(
     passes = []
     start = q0
     if anchors == "tracks" and schedule is not None and len(schedule.bodies) and tracks is not None:
-        # Pass 1: follow the tracks without contact constraints; anchors from there.
-        p1 = Problem(
-            model,
-            problem.qpos,
-            problem.fps,
-            problem.terms,
-            tuple(c for c in problem.constraints if not isinstance(c, ContactConstraint)),
-        )
-        s1 = solve_windows(
-            p1,
-            start,
-            window=opt.window,
-            overlap=opt.overlap,
-            options=replace(opt.solver, max_iterations=max(2, opt.solver.max_iterations // 2)),
-            progress=progress,
-        )
-        passes.append(s1)
-        schedule = schedule.with_anchors_from(model, s1.qpos)
+        # The input's own foot position may be the artifact (a dragged foot): move each
+        # planted point by what its limb's tracks say.
+        term = next(t for t in problem.terms if isinstance(t, PointTargets) and t.name == "tracks")
+        schedule = anchors_from_tracks(model, problem.qpos, schedule, term)
         cons = tuple(
             ContactConstraint(schedule, c.geometry, scale=c.scale)
             if isinstance(c, ContactConstraint)
             else c
             for c in problem.constraints
         )
-        problem = Problem(model, problem.qpos, problem.fps, problem.terms, cons)
-        start = s1.qpos
+        problem = Problem(
+            model, problem.qpos, problem.fps, problem.terms, cons, frozen=problem.frozen
+        )
     sol = solve_windows(
         problem,
         start,

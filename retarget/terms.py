@@ -11,9 +11,10 @@ numbers compare across terms: a residual of one ``σ`` costs 1.
     of its joints' anchor points (:meth:`BlendedPoints.from_skin`). Residuals are
     weighted by visibility and made robust twice: per observation by a Huber loss
     (beyond ``huber`` σ a residual pulls with constant force, so a noisy frame cannot
-    dominate), per track by a Geman–McClure weight of its median residual over the
-    frames (a distractor, which follows no joint, has a large median in every frame
-    and loses its influence; a corrupted stretch of frames does not move the median).
+    dominate), per track by a Geman–McClure weight of a low quantile of its residuals over
+    the frames (a distractor, which follows no joint, has a large median in every frame
+    and loses its influence; a corrupted stretch of frames, up to three quarters of
+    them, does not move the 25th percentile this is based on).
 :class:`OrientationTargets`
     Body orientations follow targets (world-frame rotation error).
 :class:`Closeness`
@@ -248,6 +249,10 @@ class BlendedPoints:
         ne.gxi[:, : agg.shape[1]] += agg
 
 
+#: Quantile of a track's residuals over the frames that its outlier weight is based on.
+QUANTILE = 0.25
+
+
 class PointTargets(Term):
     """Blended points follow per-frame targets (tracks, keypoints).
 
@@ -258,10 +263,10 @@ class PointTargets(Term):
     weights : (T, K) observation weights ≥ 0 (visibility × validity); None: all 1
     sigma : m, the residual scale (one σ costs 1)
     huber : Huber threshold in σ (None: least squares)
-    outlier : Geman–McClure scale of the per-track median residual, in σ (None: no
-        per-track weights). The scale actually used is
-        ``max(outlier, 2.5 · median over tracks of the medians)``, so that a motion far
-        from all its tracks (a large corruption, poor anchors) does not reject them all.
+    outlier : Geman–McClure scale of the per-track residual (its 25th percentile over the
+        frames), in σ (None: no per-track weights). The scale actually used is
+        ``max(outlier, 2.5 · median over tracks)``, so that a motion far from all its
+        tracks (a large corruption, poor anchors) does not reject them all.
     name : term name in reports
     """
 
@@ -327,8 +332,14 @@ class PointTargets(Term):
         """(K,) per-track Geman–McClure weights of the median residual at ``fr``."""
         s = self.residual_norms(fr)
         seen = self.weights > 0
+        # A low quantile, not the median: an artifact may corrupt half the clip (the
+        # tracks on it are right there, the motion is not), a distractor drifts off in
+        # all but its first frames.
         med = np.array(
-            [np.median(s[seen[:, k], k]) if np.any(seen[:, k]) else 0.0 for k in range(s.shape[1])]
+            [
+                np.quantile(s[seen[:, k], k], QUANTILE) if np.any(seen[:, k]) else 0.0
+                for k in range(s.shape[1])
+            ]
         )
         any_seen = seen.any(axis=0)
         pop = float(np.median(med[any_seen])) if np.any(any_seen) else 0.0

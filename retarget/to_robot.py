@@ -104,6 +104,12 @@ class RetargetOptions:
     lock_radius_rel : float
         A locked phase is split where the source point drifts farther than this × the
         source scale from the piece's median (a pivot or a shuffle gets new anchors).
+    lock_blend : float
+        Seconds over which a foot target leaves a pinned phase for the source's
+        trajectory (and rejoins it before the next).
+    swing_clearance_rel : float
+        Least swing height between two contact phases of a foot, × the robot's leg
+        length, as a sine arch (0: the source's swing as it is).
     flat_foot_weight : float
         Orientation weight (per rad²) holding a foot flat while all its points are down.
     posture_weight : float
@@ -137,6 +143,8 @@ class RetargetOptions:
     min_phase: float = 0.07
     foot_lock: bool = True
     lock_radius_rel: float = 0.1
+    lock_blend: float = 0.1
+    swing_clearance_rel: float = 0.1
     flat_foot_weight: float = 1.0
     posture_weight: float = 1e-3
     ik_iters: int = 30
@@ -160,6 +168,8 @@ class RetargetOptions:
             "contact_speed_rel",
             "min_phase",
             "lock_radius_rel",
+            "lock_blend",
+            "swing_clearance_rel",
             "flat_foot_weight",
             "posture_weight",
             "velocity_limit",
@@ -513,14 +523,44 @@ def prepare(
     splits: list[set[int]] = [set() for _ in mapping.feet]
     if opt.foot_lock:
         radius = opt.lock_radius_rel * scale_src * fit.uniform
+        n_blend = max(1, round(opt.lock_blend * motion.fps))
         for i, k in enumerate(fidx):
-            for a, e in _runs(c_pts[:, i]):
+            free = targets[:, k].copy()  # the unlocked trajectory, for the blends
+            runs = _runs(c_pts[:, i])
+            for a, e in runs:
                 for a2, e2 in _drift_split(targets[a:e, k, :2], radius):
                     seg = slice(a + a2, a + e2)
                     targets[seg, k, :2] = np.median(targets[seg, k, :2], axis=0)
                     targets[seg, k, 2] = standing[k]
                     if a2 > 0:  # a new anchor: the foot's contact phase is split here
                         splits[int(point_foot[k])].add(a + a2)
+            # Leave and rejoin the source's trajectory smoothly around each phase (a
+            # jump from the pinned point to where the source foot has slid to would be
+            # a jerk spike): smoothstep over ``lock_blend`` seconds of swing.
+            for a, e in runs:
+                for t0, t1, pinned, sign in ((e, e + n_blend, e - 1, 1), (a - n_blend, a, a, -1)):
+                    for t in range(max(t0, 0), min(t1, len(c_pts))):
+                        if c_pts[t, i]:
+                            continue
+                        x = (t - (e - 1)) / (n_blend + 1) if sign > 0 else (a - t) / (n_blend + 1)
+                        w = x * x * (3 - 2 * x)  # 0 at the phase, 1 after the blend
+                        targets[t, k] = (1 - w) * targets[pinned, k] + w * free[t]
+    # Swing clearance: between two contact phases of a foot, its points rise at least
+    # along a sine arch of height ``swing_clearance_rel`` × the robot's leg (a foot that
+    # swings forward a centimetre above the floor scuffs; the source's higher swings are
+    # left as they are).
+    clear = opt.swing_clearance_rel * float(fit.leg_robot or 0.5)
+    if clear > 0:
+        for fi in range(F):
+            ks = np.flatnonzero(point_foot == fi)
+            runs = _runs(c_feet[:, fi])
+            for (_, e0), (a1, _) in itertools.pairwise(runs):
+                L = a1 - e0
+                if L < 2:
+                    continue
+                arch = clear * np.sin(np.pi * (np.arange(L) + 1.0) / (L + 1.0))
+                lift = np.min(targets[e0:a1, ks, 2] - standing[ks][None], axis=1)
+                targets[e0:a1, ks, 2] += np.maximum(0.0, arch - lift)[:, None]
     # Nothing below the floor, in any frame.
     floor_min = np.where(point_foot >= 0, standing, 0.0)
     targets[..., 2] = np.maximum(targets[..., 2], np.where(np.isnan(floor_min), 0.0, floor_min))

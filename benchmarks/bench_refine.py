@@ -1,0 +1,397 @@
+"""retarget.refine against ground truth: artifacts removed, tracks kept, speed.
+
+Run: ``python benchmarks/bench_refine.py [--clips fox,cmu] [--artifacts skate,limit]
+[--frames 90] [--no-speed] [--no-quality]``.
+
+Ground truth
+    The CMU human (examples/data/cmu_01_01.bvh, 120 fps resampled to 30 fps, the first
+    200 frames) is real motion capture. The bundled glTF clips are in-place game loops:
+    their planted feet slide backwards by design, their capsule bodies (fitted by
+    mjcf.build) overlap at some joints all through the clip, and their floor is not at
+    z = 0. So each asset clip is prepared first: looped to ``--frames`` frames, its floor
+    moved to z = 0, treadmill-compensated (the root moves at the planted feet's mean
+    backward speed), the body pairs that already interpenetrate in it excluded from
+    collision (they are capsule-fitting overlaps, not artifacts), and then made
+    physically valid by refine itself against its own noise-free tracks (planted feet,
+    nothing below the floor). That cleaned clip is the ground truth; how far it is from
+    the raw clip is printed (``prep``).
+
+Tracks
+    Asset clips: synthetic tracks of the skinned mesh (act_phys.synthetic_tracks: 256
+    surface points, 5 mm noise, occlusion from the front camera, 10 distractors). CMU
+    (no mesh): 128 points rigidly attached to random bones (a one-joint skin prior with
+    exact anchors), 5 mm noise, 10 % dropout, 10 distractors.
+
+Artifacts (act_phys.corrupt.inject, middle half of the clip unless the artifact chooses):
+    skate 0.05 s, penetrate 0.03 s, float 0.05 s, limit 0.3 rad, selfpen 0.02 s,
+    jitter 0.05 rad (s: the character's scale).
+
+For every clip and artifact the table gives, for the corrupted input, the refined
+motion and the per-frame IK baseline (retarget.ik.solve_ik to the tracks, each track
+on its dominant joint's anchor, warm-started from the corrupted motion): foot skating
+(mm/frame), max penetration (mm), floating (mm), max self-penetration (mm), max
+joint-limit excess (deg), track error (mm), MPJPE to ground truth (mm), jerk
+(rad/s³). Goals (issue 5): skating −90 %, penetration −95 %, joint-limit excess 0
+(1e-6 rad), self-penetration −90 %, track error ≤ 1.1 × ground truth's own, MPJPE below
+the corrupted input's.
+
+Speed: the fox Walk looped to 200 and 1000 frames, corrupted by penetration, refined
+with its tracks (windows of 64, overlap 16): setup time, solve time, frames/s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _machine import machine  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "examples" / "data"
+ASSETS = {"fox": "Walk", "horse": "Walk", "spider": "Walk", "bird": "Walk", "snake": "Side winding"}
+MAGNITUDE = {  # relative to scale (m) unless rad
+    "skate": ("rel", 0.05),
+    "penetrate": ("rel", 0.03),
+    "float": ("rel", 0.05),
+    "limit": ("rad", 0.3),
+    "selfpen": ("rel", 0.02),
+    "jitter": ("rad", 0.05),
+}
+
+
+# =========================================================================== preparation
+
+
+def treadmill(model, q_cycle, fps, T):
+    """Loop a cycle to ``T`` frames with its floor at z = 0 and the root moving at the
+    planted feet's mean backward speed."""
+    from act_phys.checks import check
+    from act_phys.checks.base import CheckContext
+    from act_phys.checks.contact import lowest_geometry, resolve_contact_bodies, slide_velocity
+    from retarget.optimize import Tangent
+
+    tan = Tangent(model)
+    q = np.array(q_cycle)
+    step = np.linalg.norm(tan.difference(q[:-1], q[1:]), axis=1)
+    if np.linalg.norm(tan.difference(q[-1:], q[:1])) < 0.2 * np.median(step):
+        q = q[:-1]  # the loop repeats its first frame
+    rep = check(model, q, fps, floor="auto")
+    q[:, 2] -= rep.floor["height_m"]
+    ctx = CheckContext(model, q, fps)
+    bodies, _ = resolve_contact_bodies(model, None)
+    low = lowest_geometry(ctx, bodies)
+    # The planted foot of each frame is the lowest one; its slide is the treadmill.
+    v = slide_velocity(ctx, low)
+    lowest = np.argmin(low.height, axis=1)
+    vm = v[np.arange(len(q)), lowest]
+    vs = np.mean([np.roll(vm, s, axis=0) for s in range(-2, 3)], axis=0)
+    n = len(q)
+    reps = int(np.ceil(T / n))
+    Q = np.tile(q, (reps, 1))[:T].copy()
+    V = np.tile(vs, (reps, 1))[:T]
+    Q[:, 0:2] -= np.concatenate([np.zeros((1, 2)), np.cumsum(V[:-1] / fps, axis=0)])
+    return Q
+
+
+def exclude_overlaps(built, qpos, tol):
+    """Rebuild the model with every body pair penetrating deeper than ``tol`` in ``qpos``
+    excluded from collision."""
+    from act_phys.checks.base import CheckContext
+
+    ctx = CheckContext(built.model, qpos, 30.0)
+    c = ctx.contacts
+    pairs = {tuple(sorted(map(int, b))) for b, d in zip(c.body, c.dist, strict=True) if -d > tol}
+    spec = built.spec.copy() if hasattr(built.spec, "copy") else built.spec
+    for a, b in sorted(pairs):
+        spec.add_exclude(bodyname1=built.model.body(a).name, bodyname2=built.model.body(b).name)
+    return spec.compile(), len(pairs)
+
+
+def cmu_tracks(motion, joint_map, model, rng, n=128, noise=0.005, distractors=10):
+    """Rigid-point tracks on a skeleton without a mesh and their exact one-joint prior."""
+    from act_phys.tracks import SkinPrior, Tracks
+
+    sk = motion.skeleton
+    J = sk.num_joints
+    kids = [list(np.flatnonzero(sk.parents == j)) for j in range(J)]
+    movers = [j for j in range(J) if kids[j]]
+    joints = rng.choice(movers, n)
+    anchors = np.zeros((n, 1, 3))
+    for k, j in enumerate(joints):
+        off = sk.offsets[kids[j][0]]
+        anchors[k, 0] = rng.uniform(0.1, 0.9) * off + rng.normal(0, 0.02, 3)
+    prior = SkinPrior(joints[:, None], np.ones((n, 1)), J, anchors)
+    x = prior.predict(motion)
+    T = motion.num_frames
+    x = x + rng.normal(0, noise, x.shape)
+    vis = np.ones((T, n))
+    for k in rng.choice(n, n // 10, replace=False):  # dropout runs
+        a = rng.integers(0, T - 10)
+        vis[a : a + rng.integers(5, 30), k] = 0.0
+    lo, hi = x.reshape(-1, 3).min(0), x.reshape(-1, 3).max(0)
+    walk = lo + rng.random((distractors, 3)) * (hi - lo)
+    walk = walk + np.cumsum(
+        rng.normal(0, 0.01 * np.linalg.norm(hi - lo), (T, distractors, 3)), axis=0
+    )
+    R0, p0 = motion.slice(0, 1).fk()
+    da = np.einsum("ba,kb->ka", R0[0, 0], walk[0] - p0[0, 0])
+    dj = np.zeros((distractors, 1), np.int64)
+    prior = SkinPrior(
+        np.concatenate((prior.joints, dj)),
+        np.ones((n + distractors, 1)),
+        J,
+        np.concatenate((anchors, da[:, None])),
+    )
+    tr = Tracks(
+        np.concatenate((x, walk), axis=1),
+        np.concatenate((vis, np.ones((T, distractors))), axis=1),
+        fps=motion.fps,
+    )
+    return tr, prior
+
+
+class Clip:
+    """A prepared ground-truth clip: model, joint map, qpos, tracks, skin prior."""
+
+    def __init__(self, name, frames, rng):
+        import mjcf
+        from act_phys.io import load, load_asset
+        from mjcf.options import BuildOptions
+        from retarget.refine import RefineOptions, refine
+
+        self.name = name
+        t0 = time.perf_counter()
+        if name == "cmu":
+            full = load(DATA / "cmu_01_01.bvh").resample(30.0)
+            motion = full.slice(0, min(200, full.num_frames))
+            built = mjcf.build(full.skeleton, None, (full,), BuildOptions())
+            self.fps = motion.fps
+            q_raw = built.joint_map.to_qpos(motion)
+            from act_phys.checks import check
+
+            q_raw[:, 2] -= check(built.model, q_raw, self.fps, floor="auto").floor["height_m"]
+            self.asset = None
+        else:
+            asset = load_asset(DATA / f"{name}-animations.glb")
+            clip = ASSETS[name]
+            built = mjcf.build(asset.skeleton, asset, tuple(asset.clips.values()))
+            m = asset.clip(clip)
+            self.fps = m.fps
+            q_raw = treadmill(built.model, built.joint_map.to_qpos(m), m.fps, frames)
+            self.asset = asset
+        self.built = built
+        self.jm = built.joint_map
+        scale_tol = 0.002
+        self.model, self.excluded = exclude_overlaps(built, q_raw, scale_tol)
+        from act_phys.checks.base import model_scale
+
+        self.scale = model_scale(self.model)
+        motion = self.jm.to_motion(q_raw, self.fps)
+        # Clean the raw clip with refine against its own noise-free tracks.
+        if self.asset is not None:
+            from act_phys.synthetic_tracks import synthesize_tracks
+
+            clean = synthesize_tracks(self.asset, motion, n=256, noise_mm=0.0, seed=1)
+            ctracks, cskin = clean.tracks, clean.skin_prior
+        else:
+            ctracks, cskin = cmu_tracks(motion, self.jm, self.model, rng, noise=0.0, distractors=0)
+        res = refine(
+            self.model,
+            q_raw,
+            self.fps,
+            tracks=ctracks,
+            skin=cskin,
+            joint_map=self.jm,
+            options=RefineOptions(reports=False, self_collision=False),
+        )
+        self.prep = float(np.mean(np.linalg.norm(self._pos(res.qpos) - self._pos(q_raw), axis=-1)))
+        self.qpos = res.qpos
+        motion = self.jm.to_motion(self.qpos, self.fps)
+        if self.asset is not None:
+            syn = synthesize_tracks(self.asset, motion, n=256, noise_mm=5.0, distractors=10, seed=2)
+            self.tracks, self.skin, self.distractor = syn.tracks, syn.skin_prior, syn.is_distractor
+        else:
+            self.tracks, self.skin = cmu_tracks(motion, self.jm, self.model, rng)
+            self.distractor = np.arange(self.tracks.num_tracks) >= self.tracks.num_tracks - 10
+        # Track error is measured on the surface tracks only (distractors follow nothing).
+        self.eval_tracks = self.tracks.replace(valid=self.tracks.valid & ~self.distractor)
+        self.setup = time.perf_counter() - t0
+
+    def _pos(self, q):
+        from retarget.optimize import Sweep
+
+        ids = self.jm.body_ids(self.model)
+        return Sweep(self.model, threads=1)(q, jac=False).xpos[:, ids]
+
+    def metrics(self, q):
+        from act_phys.checks import check
+
+        r = check(
+            self.model, q, self.fps, tracks=self.eval_tracks, skin=self.skin, joint_map=self.jm
+        )
+        s = r.summary
+        return {
+            "skate": s.get("foot_skating_mm") or 0.0,
+            "pen": s.get("penetration_max_mm") or 0.0,
+            "float": s.get("floating_mm") or 0.0,
+            "selfpen": s.get("self_penetration_max_mm") or 0.0,
+            "limit": s.get("joint_limit_max_deg") or 0.0,
+            "track": s.get("track_error_mm") or 0.0,
+            "mpjpe": float(np.mean(np.linalg.norm(self._pos(q) - self._pos(self.qpos), axis=-1)))
+            * 1000,
+            "jerk": s.get("jerk") or 0.0,
+        }
+
+
+def ik_baseline(clip, q_init):
+    """Per-frame IK to the tracks (each on its dominant joint's anchor)."""
+    from retarget.ik import solve_ik
+    from retarget.kinematics import PointSet
+
+    skin, tr = clip.skin, clip.tracks
+    s = np.argmax(skin.weights, axis=1)
+    j = skin.joints[np.arange(skin.num_tracks), s]
+    body = clip.jm.body_ids(clip.model)[j]
+    pts = PointSet(body, skin.anchors[np.arange(skin.num_tracks), s])
+    tgt = np.where(tr.observed()[..., None], tr.positions, np.nan)
+    res = solve_ik(clip.model, tgt, pts, qpos_init=q_init, posture_weight=1e-4, iters=20)
+    return res.qpos, res.seconds
+
+
+def corrupt(clip, artifact, seed=0):
+    from act_phys.corrupt import inject
+
+    kind, v = MAGNITUDE[artifact]
+    mag = v * clip.scale if kind == "rel" else v
+    return inject(
+        clip.model, clip.qpos, clip.fps, artifact, magnitude=mag, seed=seed, joint_map=clip.jm
+    ).qpos
+
+
+COLS = ("skate", "pen", "float", "selfpen", "limit", "track", "mpjpe", "jerk")
+
+
+def fmt(d):
+    return " ".join(f"{d[c]:8.2f}" for c in COLS)
+
+
+def quality(clips, artifacts, frames):
+    from retarget.refine import RefineOptions, refine
+
+    rng = np.random.default_rng(0)
+    header = "clip     artifact   motion   " + " ".join(f"{c:>8s}" for c in COLS) + "   time s"
+    print(header)
+    print("-" * len(header))
+    goals = []
+    for name in clips:
+        clip = Clip(name, frames, rng)
+        gt = clip.metrics(clip.qpos)
+        print(
+            f"{name:8s} {'-':10s} {'gt':8s} {fmt(gt)}   prep {clip.setup:.0f} s, "
+            f"cleaning moved joints {clip.prep * 1000:.1f} mm, excluded pairs {clip.excluded}"
+        )
+        for art in artifacts:
+            try:
+                qc = corrupt(clip, art)
+            except Exception as exc:  # an artifact a clip cannot take (no limited joint...)
+                print(f"{name:8s} {art:10s} skipped: {exc}")
+                continue
+            t0 = time.perf_counter()
+            res = refine(
+                clip.model,
+                qc,
+                clip.fps,
+                tracks=clip.tracks,
+                skin=clip.skin,
+                joint_map=clip.jm,
+                options=RefineOptions(reports=False),
+            )
+            t_ref = time.perf_counter() - t0
+            q_ik, t_ik = ik_baseline(clip, qc)
+            b, a, k = clip.metrics(qc), clip.metrics(res.qpos), clip.metrics(q_ik)
+            print(f"{name:8s} {art:10s} {'input':8s} {fmt(b)}")
+            print(f"{'':8s} {'':10s} {'refined':8s} {fmt(a)}   {t_ref:6.1f}")
+            print(f"{'':8s} {'':10s} {'ik':8s} {fmt(k)}   {t_ik:6.1f}")
+            goals.append((name, art, gt, b, a))
+        sys.stdout.flush()
+    print()
+    print("goals (issue 5), per clip and artifact where the artifact is present:")
+    for name, art, gt, b, a in goals:
+        checks = []
+        if art == "skate":
+            checks.append(("skating -90%", a["skate"] <= 0.1 * b["skate"]))
+        if art == "penetrate":
+            checks.append(("penetration -95%", a["pen"] <= 0.05 * b["pen"]))
+        if art == "selfpen":
+            checks.append(("self-penetration -90%", a["selfpen"] <= 0.1 * b["selfpen"]))
+        checks.append(("joint limits 0", a["limit"] <= np.degrees(1e-6)))
+        checks.append(("track <= 1.1 gt", a["track"] <= 1.1 * gt["track"]))
+        checks.append(("mpjpe < input", a["mpjpe"] < b["mpjpe"]))
+        print(
+            f"  {name:8s} {art:10s} "
+            + ", ".join(f"{n}: {'ok' if ok else 'MISSED'}" for n, ok in checks)
+        )
+
+
+def speed():
+    from retarget.refine import RefineOptions, refine
+
+    print("speed: fox Walk (49 joints), penetration artifact, 256 tracks, windows 64/16")
+    rng = np.random.default_rng(0)
+    base = Clip("fox", 1000, rng)
+    print(
+        f"{'frames':>7s} {'setup s':>8s} {'solve s':>8s} {'frames/s':>9s} {'ms/frame':>9s} {'iters':>6s} {'factor.':>8s}"
+    )
+    per = {}
+    for T in (200, 1000):
+        from act_phys.corrupt import inject
+        from act_phys.tracks import Tracks
+
+        q = base.qpos[:T]
+        qc = inject(base.model, q, base.fps, "penetrate", magnitude=0.03 * base.scale).qpos
+        tr = base.tracks
+        tracks = Tracks(tr.positions[:T], tr.visibility[:T], tr.valid, tr.fps)
+        t0 = time.perf_counter()
+        res = refine(
+            base.model,
+            qc,
+            base.fps,
+            tracks=tracks,
+            skin=base.skin,
+            joint_map=base.jm,
+            options=RefineOptions(reports=False),
+        )
+        total = time.perf_counter() - t0
+        s = res.solver
+        per[T] = s["solve_s"] / T
+        print(
+            f"{T:7d} {s['setup_s']:8.2f} {s['solve_s']:8.2f} {T / s['solve_s']:9.1f} "
+            f"{1000 * s['solve_s'] / T:9.2f} {s['iterations']:6d} {int(s['factorizations']):8d}   (total {total:.1f} s)"
+        )
+    print(f"per-frame cost 1000 vs 200 frames: {per[1000] / per[200]:.2f}x")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--clips", default="fox,horse,spider,bird,snake,cmu")
+    ap.add_argument("--artifacts", default="skate,penetrate,float,limit,selfpen,jitter")
+    ap.add_argument("--frames", type=int, default=90, help="frames of each looped asset clip")
+    ap.add_argument("--no-speed", action="store_true")
+    ap.add_argument("--no-quality", action="store_true")
+    args = ap.parse_args(argv)
+    print(f"machine: {machine()}")
+    print(f"mujoco {mujoco.__version__}, numpy {np.__version__}")
+    if not args.no_quality:
+        quality(args.clips.split(","), args.artifacts.split(","), args.frames)
+    if not args.no_speed:
+        speed()
+
+
+if __name__ == "__main__":
+    main()
