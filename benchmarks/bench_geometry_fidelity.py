@@ -5,9 +5,10 @@ Run by hand: ``python benchmarks/bench_geometry_fidelity.py [--assets fox,cmu]
 as reference motions (``mjcf.build(sk, asset, clips)``), the CMU BVH with itself
 (``mjcf.build(m.skeleton, None, (m,))``); then every clip is checked on its model.
 
-Per asset (rest pose): capsule *coverage* — the share of mesh vertices inside some geom
-— and the share of the geoms' union volume outside every hull piece (the convex hull of
-each joint's dominated vertices; :mod:`mjcf.fidelity`), and the excluded pairs.
+Per asset (rest pose, :func:`mjcf.fidelity.coverage`): the share of mesh vertices inside
+some geom (and within 1 % of scale of one), the share of the mesh's inside the geoms
+cover, the share of the geoms' union volume outside the mesh and outside every hull
+piece (the convex hull of each joint's dominated vertices); the excluded pairs.
 
 Per clip: ``mesh`` — how far the skinned mesh's lowest vertex goes below z = 0 over the
 clip (``asset.skin(clip)[..., 2].min()``, mm; the animation's own penetration); ground
@@ -101,11 +102,20 @@ def main() -> None:
         cov = None
         if asset is not None:
             cov = coverage(built.model, asset, lift=built.info["rest_lift_m"])
-            head += (
-                f"; coverage {100 * cov.vertex_fraction:.1f} % of vertices inside, "
-                f"{100 * cov.outside_fraction:.1f} % of geom volume outside the hull pieces"
-            )
         print(head)
+        if cov is not None:
+            print(
+                f"   rest-pose coverage: vertices inside {100 * cov.vertex_fraction:.1f} % "
+                f"(within {1000 * cov.near_m:.0f} mm: {100 * cov.vertex_fraction_near:.1f} %), "
+                f"mesh volume covered {100 * cov.mesh_volume_fraction:.1f} %; geom volume "
+                f"outside the mesh {100 * cov.outside_mesh_fraction:.1f} %, outside the hull "
+                f"pieces {100 * cov.outside_hull_fraction:.1f} %"
+            )
+        if "skin_floor" in built.info:
+            sf = built.info["skin_floor"]
+            print(
+                f"   skin floor: {sf['changed_parts']} of {len(built.info['geoms'])} geoms changed"
+            )
         print(
             f"{'clip':<14} {'T':>4} {'mesh':>6} {'pen max':>8} {'mean':>6} "
             f"{'auto max':>9} {'mean':>6} {'(floor)':>8} {'self max':>9} {'%fr':>5} {'ok':>3}  "

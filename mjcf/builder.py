@@ -4,13 +4,15 @@
 
 1. bodies and joints by the conventions of :mod:`mjcf.joint_map` (a body per skeleton
    joint, free root, ball or hinge triple, optional slides);
-2. geometry (:mod:`mjcf.geometry`), masses from volume × density with an optional
-   total-mass rescale (:mod:`mjcf.inertia`);
+2. geometry (:mod:`mjcf.geometry`: capsules fitted to the skin, kept above it where
+   it meets the floor in the reference motions), masses from volume × density with an
+   optional total-mass rescale (:mod:`mjcf.inertia`);
 3. joint ranges (:mod:`mjcf.limits`);
 4. contact bodies with a ``contact:<body>`` site each (:mod:`mjcf.contacts`), end-site
    sites, the character's scale as the custom numeric ``act_phys_scale``;
 5. a floor, a light and a camera that tracks the character's centre of mass;
-6. rest-pose collision filtering (:mod:`mjcf.collision`);
+6. collision filtering (:mod:`mjcf.collision`): pairs touching at rest, then pairs
+   in contact in any frame of the reference motions;
 7. optional position actuators and, always, a small joint armature
    (:mod:`mjcf.actuators`); the integrator is ``implicitfast``.
 
@@ -254,10 +256,11 @@ def build(
     ----------
     skeleton : Skeleton
     asset : SkinnedAsset, optional
-        Its rest mesh and skin weights fit the capsule radii and hulls.
+        Its rest mesh and skin weights fit the capsules and hulls.
     motions : sequence of Motion
-        Reference motions on ``skeleton`` (e.g. every clip of an asset): joint limits,
-        contact detection and which joints get slide joints are inferred from them.
+        Reference motions on ``skeleton`` (e.g. every clip of an asset), taken as clean
+        ground truth: joint limits, contact detection, which joints get slide joints,
+        the skin floor and which body pairs may touch are inferred from them.
     options : BuildOptions
 
     Returns
@@ -268,10 +271,13 @@ def build(
         ``body_mass_kg`` ({body: kg}), ``density_kg_m3`` (after any rescale),
         ``mass_scale``, ``volume_m3`` (union of the geoms, overlaps counted once),
         ``geom_volume_sum_m3``, ``massless_bodies``, ``radii_source``, ``geoms`` ([{name, body,
-        type, radius_m, radius_source}]), ``skipped_bones`` ([{body, target, reason}]),
+        type, radius_m, radius_source, axis}]), ``skipped_bones`` ([{body, target, reason}]),
         ``contact_bodies`` ([{body, reason, rest_clearance_m, near_ground_fraction,
-        point}]), ``excluded_pairs`` ({parent_child, rest_overlap, pairs: [{body1,
-        body2, reason, distance_m}]}), ``limits`` ({source, limited_joints}),
+        point}]), ``excluded_pairs`` ({parent_child, rest_overlap, reference_overlap,
+        pairs: [{body1, body2, reason, distance_m}]}), ``skin_floor`` ({applied,
+        tolerance_m, changed_parts, fixes: [{body, target, radius_before_m,
+        radius_after_m, moved_m, violation_m, motion, frame}]}), ``limits`` ({source,
+        limited_joints}),
         ``slide_joints`` ([joint]), ``max_translation_deviation_m`` ({joint: m}),
         ``renamed`` ({joint: body}), ``actuators`` (count), ``rest_lift_m``,
         ``options``.

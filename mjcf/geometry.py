@@ -3,27 +3,53 @@
 A *bone* runs from a joint to one of its children (or to one of its end sites); its
 geometry lives in the parent joint's body, in that body's frame (the joint's frame).
 
-Radii:
+Capsules with a skinned mesh (:func:`fit_geometry`):
 
-- **with a skinned mesh**, each vertex belongs to the joint with its largest skin
-  weight, and within that joint's body to the nearest of the body's bones. A bone's
-  capsule radius is the ``percentile``-th (75th by default) percentile of its vertices'
-  distances to the bone segment (kept within ``[0.004 s, 0.5 max(s, extent / 4)]``):
-  robust to the few vertices a weight painter left far away. A bone that dominates no
-  vertex gets no geometry (a glTF armature root's bone up to the hips is not flesh); one
-  with fewer than :data:`MIN_MESH_VERTICES` falls back to the length rule. A body that
-  dominates vertices but has no usable bone (a leaf joint, a joint coincident with its
-  child) gets a sphere around those vertices.
-- **without a mesh**, ``r = clip(0.15 L, min(0.025 s, 0.4 L), 0.08 s)`` for a bone of
-  length ``L`` on a character of scale ``s``, but at least ``sqrt(Σ r²)`` of the bones
-  it carries (Leonardo's rule: a trunk is as thick as the limbs it bears together, still
-  at most ``0.08 s``; a joint coincident with its child passes the child's on). A bone
-  that points down (steeper than 0.3) and whose capsule would reach below the lowest
-  rest point of the limb beyond it when that limb stands on the floor (a fat shin above
-  a flat foot) has its lower cap pulled up along the bone (at most half its length),
-  then its radius reduced, so its bottom stays half the gap above that point. A leaf
-  body without an end site gets a sphere with the radius of the bone that leads to it
-  (so toe, beak and tail tips exist physically).
+- each vertex belongs to the joint with its largest skin weight, and within that
+  joint's body to the nearest of the body's bones. A bone that dominates no vertex gets
+  no geometry (a glTF armature root's bone up to the hips is not flesh).
+- A bone with at least :data:`MIN_FIT_VERTICES` vertices gets the capsule of those
+  vertices (:func:`fit_capsule`), not one centred on the bone: skin sits off the bone
+  (a spider's abdomen hangs above its tail bones, a belly below the spine), and a
+  capsule around the bone that reaches the far side of the skin pokes as far out of
+  the near side. The axis is the bone's direction or the vertices' principal axis,
+  whichever gives the smaller capsule; it passes where the vertices' inward normals
+  meet in the cross-section (the centre of curvature of the skin patch the bone
+  dominates — a belly patch's centre lies inside the torso, its centroid on the skin),
+  falling back to the vertices' centroid where the normals are parallel. The radius is
+  the ``percentile``-th (90th by default) percentile of the vertices' distances to that
+  line (within ``[0.004 s, 0.5 max(s, extent / 4)]``): robust to the few vertices a
+  weight painter left far away. The cap centres sit just far enough out to hold every
+  vertex the radius holds, so a cap reaches beyond the vertices' axial extent by at most
+  the radius; a vertex cloud shorter than it is thick gets a ball. Geoms live in the
+  parent body's frame anyway, so the offset from the bone costs nothing.
+- a bone with :data:`MIN_MESH_VERTICES` to :data:`MIN_FIT_VERTICES` − 1 vertices keeps
+  a capsule on the bone segment with the percentile radius of its vertices' distances
+  to the segment; one with fewer falls back to the length rule.
+- a body that dominates vertices but has no usable bone (a leaf joint, a joint
+  coincident with its child) gets the capsule (or ball) of those vertices.
+- ``Part.axis`` says which axis each capsule has, ``Part.radius_source`` whether its
+  radius came from the mesh (``"mesh"``) or the length rule (``"bone-length"``), with
+  ``", skin floor"`` appended when the skin-floor rule thinned it.
+
+The skin floor (:func:`fit_to_skin`, with reference motions): a geom must not reach
+below the skin it stands for (its body's dominated vertices and any other vertex it
+covers at rest, skinned along the motion) by more than a tolerance, in any frame of
+the rest pose or the reference motions in which it comes near the floor. Round
+capsules bulge out of flat soles and oval bellies; where that bulge meets the floor the
+checks would score ground penetration the animation does not have. Offending capsules
+are moved and thinned as little as a linear program allows.
+
+Capsules without a mesh: ``r = clip(0.15 L, min(0.025 s, 0.4 L), 0.08 s)`` for a bone of
+length ``L`` on a character of scale ``s``, but at least ``sqrt(Σ r²)`` of the bones
+it carries (Leonardo's rule: a trunk is as thick as the limbs it bears together, still
+at most ``0.08 s``; a joint coincident with its child passes the child's on). A bone
+that points down (steeper than 0.3) and whose capsule would reach below the lowest
+rest point of the limb beyond it when that limb stands on the floor (a fat shin above
+a flat foot) has its lower cap pulled up along the bone (at most half its length),
+then its radius reduced, so its bottom stays half the gap above that point. A leaf
+body without an end site gets a sphere with the radius of the bone that leads to it
+(so toe, beak and tail tips exist physically).
 
 Bones shorter than ``1e-4 s`` (zero-length bones, coincident joints) get no geometry,
 so nothing degenerate reaches MuJoCo.
@@ -53,14 +79,19 @@ __all__ = [
     "MIN_BONE_LENGTH",
     "MIN_FIT_VERTICES",
     "MIN_MESH_VERTICES",
+    "RADIUS_COST",
+    "SKIN_FLOOR_FRAMES",
     "CapsuleFit",
     "Geometry",
     "Part",
+    "SkinFloorFix",
     "cap_hull_faces",
     "fit_capsule",
     "fit_geometry",
+    "fit_to_skin",
     "length_radius",
     "segment_distance",
+    "vertex_normals",
 ]
 
 #: Largest radius of the length rule, relative to scale.
@@ -198,12 +229,18 @@ def _capsule_along(
     return CapsuleFit(a, b, r, name, capsule_volume(r, float(np.linalg.norm(b - a))))
 
 
+#: Weight (relative to the normals' total) that pulls the centre of curvature towards
+#: the vertices' centroid where the normals are parallel (a flat patch). 0.02, 0.1
+#: and 0.3 measured alike on the bundled assets; 0.02 biases a curved patch least.
+CENTRE_PULL = 0.02
+
+
 def _curvature_centre(
     points: NDArray[np.float64],
     normals: NDArray[np.float64],
     centre: NDArray[np.float64],
     u: NDArray[np.float64],
-    pull: float = 0.1,
+    pull: float = CENTRE_PULL,
 ) -> NDArray[np.float64]:
     """Where the vertices' inward normals meet, in the cross-section plane through
     ``centre`` perpendicular to unit ``u``: least squares over the normal lines,
@@ -527,10 +564,10 @@ RADIUS_COST = 3.0
 
 @dataclass(frozen=True)
 class SkinFloorFix:
-    """What :func:`fit_to_skin` changed on one part: ``radius``/``start``/``end``
-    before and after (body frame, m), the deepest violation before (m: how far the
-    geom reached below its body's lowest skinned vertex, beyond the tolerance) and
-    where (``motion``, ``frame``)."""
+    """What :func:`fit_to_skin` changed on one part of skeleton joint ``body``'s body
+    (bone to ``target``): the radius before and after (m), how far a cap centre moved
+    (m, body frame), the deepest violation before (m: how far the geom reached below
+    its skin, beyond the tolerance) and where (``motion`` name, ``frame`` index)."""
 
     body: int
     target: str
@@ -605,11 +642,11 @@ def _lift_lp(
     c: NDArray[np.float64],
     r_min: float,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], float] | None:
-    """The nearest capsule (L1 move of both cap centres plus twice the radius cut)
-    whose lowest point stays above the bounds: ``w_t · x − r >= c_t`` for both cap
-    centres ``x`` in every frame ``t`` (``w_t`` the world z axis in the body frame,
-    ``c_t`` the allowed lowest height relative to the body origin's). A ball stays a
-    ball. None when the linear program fails."""
+    """The nearest capsule (L1 move of both cap centres plus :data:`RADIUS_COST` ×
+    the radius cut) whose lowest point stays above the bounds: ``w_t · x − r >= c_t``
+    for both cap centres ``x`` in every frame ``t`` (``w_t`` the world z axis in the
+    body frame, ``c_t`` the allowed lowest height relative to the body origin's). A ball
+    stays a ball; the radius never grows. None when the linear program fails."""
     from scipy.optimize import linprog
 
     T = len(w)
@@ -659,19 +696,40 @@ def fit_to_skin(
     tolerance: float,
     near: float,
 ) -> tuple[Geometry, list[SkinFloorFix]]:
-    """Keep every geom above its body's skin: the *skin-floor* rule.
+    """Keep every geom above the skin it stands for: the *skin-floor* rule.
 
-    In the rest pose and in every reference motion (:data:`SKIN_FLOOR_FRAMES` frames of
-    each, evenly sampled), no capsule or ball of body ``j`` may reach lower than the
-    lowest of the vertices ``j`` dominates (skinned by the asset's weights) by more than
-    ``tolerance`` m. Capsules fitted to a blob of vertices poke out of it (a round
-    cross-section around a flat sole, a cap beyond a paw's tip), and the checks would
-    score the excess as ground penetration the animation does not have. A part that
-    breaks the rule is replaced by the nearest capsule that keeps it (a small linear
-    program: move the cap centres, reduce the radius, each at the same cost per metre;
-    a ball stays a ball). Hull parts are left alone (they lie inside the vertices).
+    The skin a geom stands for is the vertices its body dominates plus every other
+    vertex within ``near`` of it at rest (a belly capsule that fills the torso answers to
+    the flanks it covers). In the rest pose and in every reference motion
+    (:data:`SKIN_FLOOR_FRAMES` frames of each, evenly sampled), in the frames where the
+    geom's lowest point comes within ``near`` of the floor (z = 0, or the whole skin's
+    lowest point when all of it is higher), the geom must not reach lower than the
+    lowest of those vertices, skinned with the asset's weights, by more than
+    ``tolerance``. Capsules fitted to a blob of vertices poke out of it (a round
+    cross-section under a flat sole, an oval belly lying on its side), and the checks
+    would score that as ground penetration the animation does not have; up in the air
+    the same bulge touches nothing, so those frames do not count (a wing's capsule may
+    be rounder than its feathers in flight).
 
-    Returns the new geometry and one :class:`SkinFloorFix` per changed part.
+    A part that breaks the rule is replaced by the nearest capsule that keeps it in the
+    offending frames (:func:`_lift_lp`: move the cap centres, cut the radius; re-checked
+    until no frame offends, at most four rounds); a ball stays a ball, a capsule that
+    shrinks to no length becomes one. Hull parts are left alone (they lie inside the
+    vertices). Every body takes part, contact bodies or not: a foot, a belly or a head
+    resting on the floor all score penetration.
+
+    Parameters
+    ----------
+    geometry : the fitted parts (:func:`fit_geometry` with the same asset)
+    skeleton, asset : the character
+    motions : reference motions on ``skeleton`` (as animated, translations unfolded)
+    tolerance : m
+    near : m
+
+    Returns
+    -------
+    (Geometry, list of SkinFloorFix)
+        The new geometry and one fix per changed part.
     """
     refs = _lowest_skin_frames(skeleton, asset, motions)
     r_min = MESH_RADIUS_MIN * skeleton.scale
@@ -684,18 +742,24 @@ def fit_to_skin(
     # The level below which a geom can touch the ground in a frame: z = 0 (the floor
     # the asset is authored on), or the skin's lowest point when all of it is higher.
     level = np.concatenate([np.maximum(z.min(axis=1), 0.0) for *_, z in refs])
+    R0, p0 = skeleton.rest_transforms()
+    verts = np.asarray(asset.mesh.vertices, dtype=np.float64)
     where = [(name, int(f)) for name, frames, *_ in refs for f in frames]
     Rz = np.concatenate([R[:, :, 2, :] for _, _, R, _, _ in refs])  # (F, J, 3)
     pz = np.concatenate([p[:, :, 2] for _, _, _, p, _ in refs])  # (F, J)
     for j, idx in by_body.items():
-        ids = np.unique(np.concatenate([parts[i].vertex_ids for i in idx]))
-        low_skin = np.concatenate([z[:, ids].min(axis=1) for *_, z in refs])
+        own = np.unique(np.concatenate([parts[i].vertex_ids for i in idx]))
         w = Rz[:, j]  # world z axis in the body frame
-        c = low_skin - tolerance - pz[:, j]
         near_z = level + near - pz[:, j]  # "near the ground", body-relative
         for i in idx:
             part = parts[i]
             a, b, r = part.start, part.end, part.radius
+            # The skin this geom stands for: its body's vertices and any other it
+            # covers at rest (a belly capsule filling the torso answers to its flanks).
+            ra, rb = R0[j] @ a + p0[j], R0[j] @ b + p0[j]
+            ids = np.union1d(own, np.flatnonzero(segment_distance(verts, ra, rb) <= r + near))
+            low_skin = np.concatenate([z[:, ids].min(axis=1) for *_, z in refs])
+            c = low_skin - tolerance - pz[:, j]
             worst, at = 0.0, (where[0] if where else ("rest", 0))
             use = np.zeros(len(w), dtype=bool)
             for _ in range(4):
