@@ -14,7 +14,30 @@ Per clip: ``mesh`` — how far the skinned mesh's lowest vertex goes below z = 0
 clip (``asset.skin(clip)[..., 2].min()``, mm; the animation's own penetration); ground
 penetration max / mean (mm) at z = 0 and with ``floor="auto"``; self-penetration max
 (mm) and share of frames over the 1 mm tolerance. ``ok`` says whether the clip meets the
-targets: self-penetration 0 and z = 0 penetration max <= mesh + 10 mm.
+targets: self-penetration 0 and z = 0 penetration max <= mesh + 10 mm (the BVH has no
+mesh, so its target is 10 mm, which its own capture misses: its left toe goes 19 mm
+below z = 0 in one landing and the length-rule toe capsule adds its 23 mm radius).
+
+Measured (AMD EPYC, 2 cores, MuJoCo 4.0.1), before (the bone-centred capsules, commit
+4a1858a) → after, worst over every clip of each asset; "over mesh" is the z = 0
+penetration max minus the skinned mesh's own; "vertices in" and "outside mesh" are the
+rest-pose coverage measures:
+
+=======  ====================  ======================  ===========  ============
+asset    worst over mesh       self-pen. max (frames)  vertices in  outside mesh
+=======  ====================  ======================  ===========  ============
+fox      136.0 → 5.2 mm        296 mm (100 %) → 0      83 → 73 %    39 → 31 %
+horse    91.1 → 6.6 mm         298 mm (100 %) → 0      87 → 76 %    46 → 27 %
+bird     45.2 → 2.5 mm         229 mm (100 %) → 0      85 → 77 %    65 → 56 %
+spider   247.2 → 3.7 mm        289 mm (79 %) → 0       83 → 67 %    66 → 36 %
+snake    57.5 → 4.7 mm         56 mm (100 %) → 0       84 → 64 %    38 → 26 %
+CMU      41.3 → 41.3 mm        10.6 mm (1 %) → 0       (no mesh)
+=======  ====================  ======================  ===========  ============
+
+Vertices within 1 % of scale of a geom: 90-98 % before, 83-90 % after; share of the
+mesh's inside covered: 90-100 % before, 85-94 % after. The skin floor costs coverage:
+a round capsule thinned or moved to stay above a flat sole or an oval belly lying on
+the floor leaves skin beside it uncovered.
 """
 
 from __future__ import annotations
@@ -111,8 +134,8 @@ def main() -> None:
                 f"outside the mesh {100 * cov.outside_mesh_fraction:.1f} %, outside the hull "
                 f"pieces {100 * cov.outside_hull_fraction:.1f} %"
             )
-        if "skin_floor" in built.info:
-            sf = built.info["skin_floor"]
+        sf = built.info.get("skin_floor")
+        if sf and sf["applied"]:
             print(
                 f"   skin floor: {sf['changed_parts']} of {len(built.info['geoms'])} geoms changed"
             )

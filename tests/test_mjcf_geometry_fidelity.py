@@ -5,9 +5,9 @@ reference motions). Measured with the defaults (``benchmarks/bench_geometry_fide
 prints the full table): on every clip of the fox, the spider and the snake the
 self-penetration is 0 and the ground penetration at z = 0 exceeds the skinned mesh's
 own (its lowest vertex below z = 0) by at most 5.2 mm (fox), 3.7 mm (spider) and 4.7 mm
-(snake); the targets asserted are 0 and 10 mm. Rest-pose coverage of the fox: 83 % of
-its vertices lie within 1 % of scale of a geom, 82 % of its inside is covered, 30 % of
-the geoms' volume lies outside the mesh.
+(snake); the targets asserted are 0 and 10 mm. Rest-pose coverage of the fox: 73 % of
+its vertices lie inside a geom and 83 % within 1 % of scale of one, 86 % of its inside
+is covered, 31 % of the geoms' volume lies outside the mesh.
 """
 
 from __future__ import annotations
@@ -107,6 +107,26 @@ def test_reference_overlaps_are_excluded_and_reported(assets) -> None:
     assert off.info["excluded_pairs"]["reference_overlap"] == 0
     assert _check(off, asset.clip("Walk"))["self_penetration_max_mm"] > 1.0
     assert _check(built, asset.clip("Walk"))["self_penetration_max_mm"] == 0.0
+
+
+def test_options_are_checked_and_reported(assets) -> None:
+    from act_phys.errors import InputError
+
+    for bad in ({"skin_floor_tolerance": -0.01}, {"skin_floor_tolerance": float("nan")}):
+        with pytest.raises(InputError, match="skin_floor_tolerance"):
+            BuildOptions(**bad)
+    _, built = assets["spider"]
+    opts = built.info["options"]
+    assert opts["skin_floor"] and opts["exclude_reference_overlaps"]
+    sf = built.info["skin_floor"]
+    assert sf["applied"] and sf["changed_parts"] == len(sf["fixes"]) > 0
+    assert sf["tolerance_m"] == pytest.approx(0.005 * built.info["scale_m"])
+    thinned = {
+        (f["body"], f["target"]) for f in sf["fixes"] if f["radius_after_m"] < f["radius_before_m"]
+    }
+    for g in built.info["geoms"]:
+        key = (g["body"], g["name"].split("/", 1)[1] if not g["name"].endswith("/tip") else "")
+        assert g["radius_source"].endswith(", skin floor") == (key in thinned), g
 
 
 def test_paws_and_head_stay_collidable(assets) -> None:
