@@ -103,7 +103,10 @@ class RetargetOptions:
         Pin foot targets in contact phases (no skating, soles on the floor).
     lock_radius_rel : float
         A locked phase is split where the source point drifts farther than this × the
-        source scale from the piece's median (a pivot or a shuffle gets new anchors).
+        source scale from the piece's median: a pivot or a shuffle gets new anchors. On
+        CMU 01_01 the stance feet drift by at most 0.15 × scale except during its turn
+        on the spot (0.44–0.66); the Mesh2Motion walks' stance feet by up to 0.25. Each
+        split is a forced step, so fewer is smoother: 0.3.
     lock_blend : float
         Seconds over which a foot target leaves a pinned phase for the source's
         trajectory (and rejoins it before the next).
@@ -142,7 +145,7 @@ class RetargetOptions:
     contact_speed_rel: float = 2.0
     min_phase: float = 0.07
     foot_lock: bool = True
-    lock_radius_rel: float = 0.1
+    lock_radius_rel: float = 0.3
     lock_blend: float = 0.1
     swing_clearance_rel: float = 0.1
     flat_foot_weight: float = 1.0
@@ -744,14 +747,15 @@ def contact_schedule(problem: RetargetProblem, qpos: Array) -> Any:
                 anchor[a:e, b, :2] = x[:, :2].mean(axis=0)
                 k += 1
     names = tuple(f.robot for f in problem.mapping.feet)
+    pin = c.copy()
     return ContactSchedule(
         bodies=ids,
         in_contact=c.copy(),
-        pin=c.copy(),
+        pin=pin,
         phase=phase,
         local=local,
         anchor=anchor,
-        snap=c.copy(),
+        snap=pin.copy(),
         floor=0.0,
         names=names,
     )
