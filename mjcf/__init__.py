@@ -8,6 +8,7 @@ model through ``mujoco.MjSpec``; ``Built.joint_map`` converts motions to qpos an
 
 from mjcf.builder import Built, build
 from mjcf.export import load_model_folder, write_model_folder
+from mjcf.for_motion import build_for_motion
 from mjcf.joint_map import JointMap
 from mjcf.options import BuildOptions
 
@@ -16,6 +17,7 @@ __all__ = [
     "Built",
     "JointMap",
     "build",
+    "build_for_motion",
     "load_model_folder",
     "write_model_folder",
 ]

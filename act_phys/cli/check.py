@@ -156,13 +156,9 @@ def load_for_check(args: argparse.Namespace) -> dict[str, Any]:
             qpos = jm.to_qpos(motion)
             source["model"] = str(args.model)
         else:
-            import mjcf
-            from mjcf.options import BuildOptions
+            from mjcf import build_for_motion
 
-            if asset is not None:
-                built = mjcf.build(asset.skeleton, asset, tuple(asset.clips.values()))
-            else:
-                built = mjcf.build(motion.skeleton, None, (motion,), BuildOptions(limits="none"))
+            built = build_for_motion(motion, asset)
             model = built.model
             qpos = built.joint_map.to_qpos(motion)
             source["model"] = "built with mjcf defaults"

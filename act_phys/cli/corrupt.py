@@ -149,12 +149,9 @@ def _inputs(args: argparse.Namespace) -> dict[str, Any]:
                 "pass a qpos .npz instead"
             )
     else:
-        import mjcf
+        from mjcf import build_for_motion
 
-        if asset is not None:
-            built = mjcf.build(asset.skeleton, asset, tuple(asset.clips.values()))
-        else:
-            built = mjcf.build(motion.skeleton, None, (motion,))
+        built = build_for_motion(motion, asset)
         model, jm = built.model, built.joint_map
     return {
         "model": model,

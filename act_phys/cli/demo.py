@@ -80,7 +80,6 @@ def _demo_clip(
     from act_phys.checks import check
     from act_phys.cli.inspect import inspect_file
     from act_phys.synthetic_tracks import save_synthetic, synthesize_tracks
-    from mjcf.options import BuildOptions
 
     key = f"{path.stem.replace('-animations', '')}_{(clip or 'clip').lower()}"
     res: dict[str, Any] = {"key": key}
@@ -109,9 +108,7 @@ def _demo_clip(
             )
 
     with step(f"{key}: MuJoCo body (mjcf.build)"):
-        refs = tuple(asset.clips.values()) if asset is not None else (motion,)
-        opts = BuildOptions() if asset is not None else BuildOptions(limits="none")
-        built = mjcf.build(motion.skeleton, asset, refs, opts)
+        built = mjcf.build_for_motion(motion, asset)
         folder = mjcf.write_model_folder(built, out / f"{key}_model")
         mdl = built.model
         print(

@@ -67,8 +67,8 @@ def _check_args(args: argparse.Namespace) -> str:
     return kind
 
 
-def _load(args: argparse.Namespace) -> tuple[Any, Any, list[Any]]:
-    """(motion, asset or None, reference motions for building)."""
+def _load(args: argparse.Namespace) -> tuple[Any, Any]:
+    """(motion, asset or None)."""
     from act_phys.errors import InputError
     from act_phys.io import detect_format, load, load_asset
 
@@ -76,22 +76,19 @@ def _load(args: argparse.Namespace) -> tuple[Any, Any, list[Any]]:
     if fmt == "gltf":
         asset = load_asset(args.path)
         motion = asset.clip(args.clip)
-        return motion, asset, list(asset.clips.values())
+        return motion, asset
     if args.clip is not None:
         raise InputError(f"--clip names a glTF animation; {args.path} is a {fmt} file")
     motion = load(args.path)
-    return motion, None, [motion]
+    return motion, None
 
 
-def _model(
-    args: argparse.Namespace, motion: Any, asset: Any, refs: list[Any]
-) -> tuple[Any, Any, str]:
+def _model(args: argparse.Namespace, motion: Any, asset: Any) -> tuple[Any, Any, str]:
     """(MjModel, JointMap, description)."""
     if args.model is None:
-        import mjcf
+        from mjcf import build_for_motion
 
-        skeleton = asset.skeleton if asset is not None else motion.skeleton
-        built = mjcf.build(skeleton, asset=asset, motions=refs)
+        built = build_for_motion(motion, asset)
         return built.model, built.joint_map, "built with default options"
     from mjcf import load_model_folder
 
@@ -112,8 +109,8 @@ def run(args: argparse.Namespace) -> int:
     )
 
     kind = _check_args(args)
-    motion, asset, refs = _load(args)
-    model, jm, how = _model(args, motion, asset, refs)
+    motion, asset = _load(args)
+    model, jm, how = _model(args, motion, asset)
     qpos = jm.to_qpos(motion)
     T = qpos.shape[0]
     common = {"width": args.width, "height": args.height, "camera": args.camera}

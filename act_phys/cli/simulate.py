@@ -231,13 +231,9 @@ def load_reference(args: argparse.Namespace) -> dict[str, Any]:
                 raise InputError(f"{args.model} has no joint_map.json to put the motion on")
             source["model"] = str(args.model)
         else:
-            import mjcf
-            from mjcf.options import BuildOptions
+            from mjcf import build_for_motion
 
-            if asset is not None:
-                built = mjcf.build(asset.skeleton, asset, tuple(asset.clips.values()))
-            else:
-                built = mjcf.build(motion.skeleton, None, (motion,), BuildOptions(limits="none"))
+            built = build_for_motion(motion, asset)
             model, jm = built.model, built.joint_map
             source["model"] = "built with mjcf defaults"
         qpos = jm.to_qpos(motion)
