@@ -476,7 +476,7 @@ class ContactConstraint(Constraint):
             offsets.append(-s.anchor[t, b, c])
         # z: the lowest geometry point of the body's group at this iterate (the contact
         # point when the group has no geometry), in frames where a member is snapped.
-        zt, zg, zb, zl, zoff = self._z_rows(fr)
+        zt, _, zb, zl, zoff = self._z_rows(fr)
         nz = np.zeros((len(zt), 3))
         nz[:, 2] = 1.0
         frames.append(zt)
@@ -636,6 +636,7 @@ class JointLimits(Constraint):
 
     name = "joint_limits"
     equality = False
+    projected = True
 
     def __init__(self, model: mujoco.MjModel, *, scale: float = 1e-3) -> None:
         self.model = model

@@ -68,6 +68,7 @@ from typing import Any
 import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.linalg.blas import dsymm, dsymv
 from scipy.linalg.lapack import dpotrf, dpotri
 
 from act_phys.errors import InputError, SolverError
@@ -434,13 +435,27 @@ class Sweep:
 # =========================================================================== normal equations
 
 
+def _group_sum(keys: NDArray[np.int64], values: Array) -> tuple[NDArray[np.int64], Array]:
+    """Unique ``keys`` and the sums of ``values`` (n, ...) over each (``np.add.at`` on
+    fancy indices is slow; a sort and ``np.add.reduceat`` are not)."""
+    if len(keys) == 0:
+        return keys, values
+    order = np.argsort(keys, kind="stable")
+    k = keys[order]
+    start = np.flatnonzero(np.r_[True, k[1:] != k[:-1]])
+    return k[start], np.add.reduceat(values[order], start, axis=0)
+
+
 def _scatter_twist_grad(gxi: Array, frame: NDArray, body: NDArray, vec: Array, wr: Array) -> None:
     """``gxi[frame, body_e] += wr · vec_e`` for rows with entries (R, E)."""
     nb = gxi.shape[1]
     ok = body >= 0
     b = np.where(ok, body, 0)
     gv = wr[:, None, None] * vec * ok[..., None]
-    np.add.at(gxi.reshape(-1, 6), (frame[:, None] * nb + b).ravel(), gv.reshape(-1, 6))
+    idx = (frame[:, None] * nb + b).ravel()
+    flat = gxi.reshape(-1, 6)
+    for c in range(6):
+        flat[:, c] += np.bincount(idx, gv[..., c].ravel(), minlength=flat.shape[0])
 
 
 def _scatter_dof_grad(g: Array, frame: NDArray, dof: NDArray, coef: Array, wr: Array) -> None:
@@ -450,7 +465,21 @@ def _scatter_dof_grad(g: Array, frame: NDArray, dof: NDArray, coef: Array, wr: A
         frame = np.broadcast_to(frame[:, None], dof.shape)
     ok = dof >= 0
     d = np.where(ok, dof, 0)
-    np.add.at(g, (frame.ravel(), d.ravel()), (wr[:, None] * coef * ok).ravel())
+    nv = g.shape[1]
+    g += np.bincount(
+        (frame * nv + d).ravel(), (wr[:, None] * coef * ok).ravel(), minlength=g.size
+    ).reshape(g.shape)
+
+
+def _add_frame_outer(M: Array, frame: NDArray, a: Array, w: float | Array = 1.0) -> None:
+    """``M[frame_r] += w_r a_r a_rᵀ`` for (R, n) rows ``a``."""
+    keys, sums = _group_sum(
+        np.asarray(frame, np.int64),
+        np.asarray(w)[..., None, None] * a[:, :, None] * a[:, None, :]
+        if np.ndim(w)
+        else w * a[:, :, None] * a[:, None, :],
+    )
+    M[keys] += sums
 
 
 class NormalEquations:
@@ -499,10 +528,14 @@ class NormalEquations:
         b = np.where(ok, body, 0)
         outer = weight[:, None, None, None, None] * v[:, :, None, :, None] * v[:, None, :, None, :]
         E = body.shape[1]
+        nb = self.tree.nb
         f = np.broadcast_to(frame[:, None, None], (len(frame), E, E)).ravel()
         b1 = np.broadcast_to(b[:, :, None], (len(frame), E, E)).ravel()
         b2 = np.broadcast_to(b[:, None, :], (len(frame), E, E)).ravel()
-        np.add.at(self.hxi6, (f, b1, slice(None), b2, slice(None)), outer.reshape(-1, 6, 6))
+        keys, blocks = _group_sum((f * nb + b1) * nb + b2, outer.reshape(-1, 6, 6))
+        f, r = np.divmod(keys, nb * nb)
+        b1, b2 = np.divmod(r, nb)
+        self.hxi6[f, b1, :, b2, :] += blocks
         if grad:
             _scatter_twist_grad(self.gxi, frame, body, vec, weight * resid)
 
@@ -533,14 +566,14 @@ class NormalEquations:
                 w = weight * c[:, e1] * c[:, e2]
                 same = frame[:, e1] == frame[:, e2]
                 if np.any(same):
-                    np.add.at(
-                        self.A.reshape(-1),
-                        ((frame[same, e1] * nv + d[same, e1]) * nv + d[same, e2]),
-                        w[same],
+                    keys, vals = _group_sum(
+                        (frame[same, e1] * nv + d[same, e1]) * nv + d[same, e2], w[same]
                     )
+                    self.A.reshape(-1)[keys] += vals
                 later = (frame[:, e1] == frame[:, e2] + 1) & (d[:, e1] == d[:, e2])
                 if np.any(later):
-                    np.add.at(self.b1, (frame[later, e1], d[later, e1]), w[later])
+                    keys, vals = _group_sum(frame[later, e1] * nv + d[later, e1], w[later])
+                    self.b1.reshape(-1)[keys] += vals
         if grad:
             _scatter_dof_grad(self.g, frame, dof, coef, weight * resid)
 
@@ -578,22 +611,22 @@ class BandedSystem:
         T, nv = A.shape[:2]
         self.T, self.nv = T, nv
         self.b2 = b2
+        # Only lower triangles are kept valid (LAPACK/BLAS symmetric routines read no
+        # more): the inverses from dpotri and the blocks dpotrf consumes.
         P = np.empty_like(A)
         Bh = np.zeros_like(A)  # Bh[t] = H'[t, t-1] after eliminating frames < t-1
         for t in range(T):
-            L, info = dpotrf(A[t], lower=1, clean=0, overwrite_a=0)
+            L, info = dpotrf(A[t], lower=1, clean=1, overwrite_a=0)
             if info != 0:
                 raise _NotPositiveDefinite(t)
             Pt, info = dpotri(L, lower=1, overwrite_c=1)
             if info != 0:
                 raise _NotPositiveDefinite(t)
-            Pt = np.tril(Pt)
-            Pt = Pt + np.tril(Pt, -1).T
             P[t] = Pt
             if t + 1 < T:
                 if t == 0:
                     Bh[1] = np.diag(b1[1])
-                Y = Pt @ Bh[t + 1].T  # S_t⁻¹ H'[t, t+1]
+                Y = dsymm(1.0, Pt, np.ascontiguousarray(Bh[t + 1].T), lower=1)  # S_t⁻¹ H'[t, t+1]
                 A[t + 1] -= Bh[t + 1] @ Y
                 if t + 2 < T:
                     c = b2[t + 2]
@@ -608,7 +641,7 @@ class BandedSystem:
         z = np.array(rhs, dtype=np.float64)
         w = np.empty_like(z)
         for t in range(T):
-            w[t] = P[t] @ z[t]
+            w[t] = dsymv(1.0, P[t], z[t], lower=1)
             if t + 1 < T:
                 z[t + 1] -= Bh[t + 1] @ w[t]
             if t + 2 < T:
@@ -619,7 +652,7 @@ class BandedSystem:
             r = Bh[t + 1].T @ x[t + 1]
             if t + 2 < T:
                 r += b2[t + 2] * x[t + 2]
-            x[t] = w[t] - P[t] @ r
+            x[t] = w[t] - dsymv(1.0, P[t], r, lower=1)
         return x
 
     @staticmethod
@@ -755,6 +788,9 @@ class Constraint(abc.ABC):
     equality: bool = False
     #: Tolerance unit of the rows (m or rad): the solver works with ``c / scale``.
     scale: float = 1e-3
+    #: :meth:`project` makes every iterate feasible: rows the step would violate do not
+    #: join the working set mid-iteration (the projection takes care of them).
+    projected: bool = False
 
     @abc.abstractmethod
     def slice(self, start: int, stop: int) -> Constraint:
@@ -875,6 +911,8 @@ class SolverOptions:
     ctol : constraint violation in tolerance units that counts as met.
     max_backtracks : step halvings before a step is given up.
     max_expansions : working-set expansions (each one re-factorisation) per iteration.
+    expand_tol : violation (tolerance units) of a row outside the working set that makes
+        it join at once; smaller violations wait for the next linearisation.
     warm_multipliers : start each linearisation from the previous multipliers. Off by
         default: far from the solution they are large and stale (they were computed for
         another linearisation) and pushed the next step far past the solution; the inner
@@ -891,10 +929,11 @@ class SolverOptions:
     inner_iterations: int = 8
     inner_tol: float = 1e-3
     activation: float = 0.5
-    ftol: float = 1e-4
-    ctol: float = 0.1
+    ftol: float = 1e-3
+    ctol: float = 0.5
     max_backtracks: int = 4
-    max_expansions: int = 2
+    max_expansions: int = 1
+    expand_tol: float = 1.0
     warm_multipliers: bool = False
     max_step: float = 0.5
     damping: float = 1e-9
@@ -1086,6 +1125,33 @@ class _Solver:
             else:
                 ne.add_dof_rows(r.dof_frame[m], r.dof[m], r.coef[m] / s, w, z, grad=False)  # type: ignore[index]
 
+    def _add_rows_outer(
+        self, M: Array, g: _Group, mask: NDArray[np.bool_], free: NDArray[np.int64], mu: float
+    ) -> None:
+        """``M[t] += μ â âᵀ`` (free dofs) for a group's rows ``mask``."""
+        r, s = g.rows, g.con.scale
+        if r.body is not None:
+            t, a = self._rows_matrix(g, mask)
+            _add_frame_outer(M, t, a[:, free], mu)
+            return
+        # Dof rows touch a few dofs: add their small outer products entry by entry.
+        pos = np.full(self.tree.nv, -1, np.int64)
+        pos[free] = np.arange(len(free))
+        d = r.dof[mask]  # type: ignore[index]
+        f = r.dof_frame[mask]  # type: ignore[index]
+        c = (r.coef[mask] / s) * (d >= 0)  # type: ignore[index]
+        p = np.where(d >= 0, pos[np.where(d >= 0, d, 0)], -1)
+        nf = len(free)
+        E = d.shape[1]
+        for e1 in range(E):
+            for e2 in range(E):
+                ok = (p[:, e1] >= 0) & (p[:, e2] >= 0) & (f[:, e1] == f[:, e2])
+                if np.any(ok):
+                    keys, vals = _group_sum(
+                        (f[ok, e1] * nf + p[ok, e1]) * nf + p[ok, e2], mu * c[ok, e1] * c[ok, e2]
+                    )
+                    M.reshape(-1)[keys] += vals
+
     def _rows_matrix(self, g: _Group, mask: NDArray[np.bool_]) -> tuple[NDArray, Array]:
         """(frames, (R, nv) dof-space rows / scale) of a group's rows ``mask``."""
         r, s = g.rows, g.con.scale
@@ -1100,7 +1166,8 @@ class _Solver:
         a = np.zeros((int(mask.sum()), self.tree.nv))
         ok = d >= 0
         rr = np.broadcast_to(np.arange(len(d))[:, None], d.shape)
-        np.add.at(a, (rr[ok], d[ok]), (r.coef[mask] / s)[ok])  # type: ignore[index]
+        keys, vals = _group_sum(rr[ok] * self.tree.nv + d[ok], (r.coef[mask] / s)[ok])  # type: ignore[index]
+        a.reshape(-1)[keys] += vals
         return r.frame[mask], a
 
     def _linear_c(self, groups: list[_Group], delta: Array) -> list[Array]:
@@ -1122,8 +1189,10 @@ class _Solver:
                 wr = mu * (c - grp.lam / mu)
             else:
                 wr = -mu * np.maximum(0.0, grp.lam / mu - c)
-            # â·δ = ĉ(δ) − ĉ(0)
-            wr = wr - np.where(grp.work, mu * (c - grp.rows.value / grp.con.scale), 0.0)
+            # â·δ = ĉ(δ) − ĉ(0). Rows outside the working set are left out of this QP
+            # (M holds no curvature for them, so their pull could make the iteration
+            # diverge); they join the working set, or wait for the next linearisation.
+            wr = np.where(grp.work, wr - mu * (c - grp.rows.value / grp.con.scale), 0.0)
             m = wr != 0
             if not np.any(m):
                 continue
@@ -1171,7 +1240,8 @@ class _Solver:
         # One assembly: objective and working-set curvature.
         self._add_curvature(ne, groups)
         Mf, g0f = ne.assemble(self._cdof)
-        M = Mf[:, free][:, :, free]
+        # Contiguous: rows joining the working set are added through a flat view.
+        M = np.ascontiguousarray(Mf[:, free][:, :, free])
         g0 = g0f[:, free]
         B1, B2 = ne.b1[:, free], ne.b2[:, free]
         g0[fixed] = 0.0
@@ -1181,76 +1251,59 @@ class _Solver:
         nv = self.tree.nv
         delta = np.zeros((self.T, nv))
         dr = np.zeros((self.T, len(free)))
-        for expand in range(self.o.max_expansions + 1):
-            system = self.factor(M.copy(), B1, B2)
-            info["factorizations"] += 1
+        expansions = 0
+        system = self.factor(M.copy(), B1, B2)
+        info["factorizations"] += 1
+        cs = self._linear_c(groups, delta)
+        for _k in range(max(1, self.o.inner_iterations)):
+            t1 = time.perf_counter()
+            # ½∇ of the model: M δ + g₀ + AL gradient − (working-set curvature) δ, since
+            # M already holds μ â âᵀ of the working set.
+            grad = BandedSystem.matvec(M, B1, B2, dr) + g0
+            grad += self._al_gradient(groups, cs, delta)[:, free]
+            grad[fixed] = 0.0
+            dr = dr - system.solve(grad)
+            delta[:, free] = dr
+            self.counts["solves"] += 1
+            info["inner"] += 1
             cs = self._linear_c(groups, delta)
-            for _k in range(max(1, self.o.inner_iterations)):
-                t1 = time.perf_counter()
-                # ½∇ of the model: M δ + g₀ + AL gradient − (working-set curvature) δ,
-                # since M already holds μ â âᵀ of the working set.
-                grad = BandedSystem.matvec(M, B1, B2, dr) + g0
-                grad += self._al_gradient(groups, cs, delta)[:, free]
-                grad[fixed] = 0.0
-                dr = dr - system.solve(grad)
-                delta[:, free] = dr
-                self.counts["solves"] += 1
-                info["inner"] += 1
-                cs = self._linear_c(groups, delta)
-                worst = 0.0
-                outside = False
-                for grp, c in zip(groups, cs, strict=True):
-                    if len(c):
-                        v = np.abs(c) if grp.con.equality else np.maximum(0.0, -c)
-                        worst = max(worst, float(v.max()))
-                        if not grp.con.equality:
-                            outside |= bool(np.any(~grp.work & (c < -self.o.inner_tol)))
-                self.timing["solve"] += time.perf_counter() - t1
-                if os.environ.get("REFINE_DEBUG"):
-                    print(
-                        "   inner",
-                        expand,
-                        _k,
-                        worst,
-                        outside,
-                        [
-                            (
-                                g.con.name,
-                                int(g.work.sum()),
-                                round(float(np.abs(c).max()) if len(c) else 0, 2),
-                            )
-                            for g, c in zip(groups, cs)
-                        ],
-                        "max|d|",
-                        float(np.abs(delta).max()),
-                    )
-                if worst < self.o.inner_tol or outside:
-                    break
-                # Multipliers of the working set only: M bounds their curvature.
-                for grp, c in zip(groups, cs, strict=True):
-                    lam = grp.lam - mu * c
-                    if not grp.con.equality:
-                        lam = np.maximum(lam, 0.0)
-                    grp.lam = np.where(grp.work, lam, grp.lam)
-            if expand == self.o.max_expansions:
-                break
-            # Inequalities the step makes active join the working set: rank-one updates
-            # of M and one more factorisation.
-            added = False
+            worst = 0.0
             for grp, c in zip(groups, cs, strict=True):
-                if grp.con.equality or not len(c):
-                    continue
-                new = ~grp.work & (c < -self.o.inner_tol)
-                if not np.any(new):
-                    continue
-                t, a = self._rows_matrix(grp, new)
-                a = a[:, free]
-                np.add.at(M, t, mu * a[:, :, None] * a[:, None, :])
-                grp.work |= new
-                added = True
-            if not added:
+                if len(c):
+                    # Rows outside the working set count once they may join it.
+                    v = np.abs(c) if grp.con.equality else np.maximum(0.0, -c)
+                    worst = max(worst, float(np.max(np.where(grp.work, v, 0.0))))
+            self.timing["solve"] += time.perf_counter() - t1
+            # Inequalities the step makes active join the working set: rank-one updates
+            # of M and one more factorisation (at most max_expansions times).
+            added = False
+            if expansions < self.o.max_expansions:
+                for grp, c in zip(groups, cs, strict=True):
+                    if grp.con.equality or not len(c):
+                        continue
+                    # Projected constraints (joint limits) only for gross violations: the
+                    # projection takes the rest.
+                    tol = self.o.expand_tol * (50.0 if grp.con.projected else 1.0)
+                    new = ~grp.work & (c < -tol)
+                    if not np.any(new):
+                        continue
+                    self._add_rows_outer(M, grp, new, free, mu)
+                    grp.work |= new
+                    added = True
+            if added:
+                expansions += 1
+                _fixed_mask_system(M, B1, B2, np.zeros_like(g0), fixed)
+                system = self.factor(M.copy(), B1, B2)
+                info["factorizations"] += 1
+                continue
+            if worst < self.o.inner_tol:
                 break
-            _fixed_mask_system(M, B1, B2, np.zeros_like(g0), fixed)
+            # Multipliers of the working set only: M bounds their curvature.
+            for grp, c in zip(groups, cs, strict=True):
+                lam = grp.lam - mu * c
+                if not grp.con.equality:
+                    lam = np.maximum(lam, 0.0)
+                grp.lam = np.where(grp.work, lam, grp.lam)
         return delta, info
 
     # ----------------------------------------------------------------- main loop
@@ -1276,11 +1329,8 @@ class _Solver:
             delta, info = self.step(fr, groups, ne)
             # multipliers changed: merit of the current iterate at the new multipliers
             merit0 = self.merit(f, groups, None)
+            h0 = self._infeasibility(groups, None)
             big = float(np.max(np.abs(delta), initial=0.0))
-            if os.environ.get("REFINE_DEBUG"):
-                t_, j_ = np.unravel_index(np.argmax(np.abs(delta)), delta.shape)
-                jn = self.model.joint(int(self.model.dof_jntid[j_])).name
-                print("   step max", big, "frame", t_, "dof", j_, jn)
             if big > self.o.max_step:
                 delta = delta * (self.o.max_step / big)
             t0 = time.perf_counter()
@@ -1291,9 +1341,13 @@ class _Solver:
                 fr_try = self.frames(q_try, jac=False)
                 f_try = float(sum(t.value(fr_try) for t in self.p.terms))
                 merit1 = self.merit(f_try, groups, fr_try)
-                if os.environ.get("REFINE_DEBUG"):
-                    print("   line search", alpha, merit0, merit1, f_try)
-                if np.isfinite(merit1) and merit1 <= merit0:
+                h_try = self._infeasibility(groups, fr_try)
+                # Accept a lower merit, or (a filter) markedly less infeasibility without
+                # a markedly higher objective: far from feasibility the merit is ruled
+                # by multipliers that are still being found.
+                if np.isfinite(merit1) and (
+                    merit1 <= merit0 or (h_try <= 0.9 * h0 and f_try <= f + 0.1 * abs(f) + 1.0)
+                ):
                     accepted = True
                     break
                 alpha *= 0.5
@@ -1345,6 +1399,16 @@ class _Solver:
         stats["seconds"] = time.perf_counter() - t_start
         stats["frames"] = float(self.T)
         return Solution(q, status, iterations, obj, violation, history, stats)
+
+    def _infeasibility(self, groups: list[_Group], fr: Frames | None) -> float:
+        """Σ of squared violations (tolerance units) of the candidate rows."""
+        h = 0.0
+        for g in groups:
+            v = (g.rows.value if fr is None else g.con.values(fr, g.rows)) / g.con.scale
+            if len(v):
+                v = v if g.con.equality else np.minimum(v, 0.0)
+                h += float(np.sum(v * v))
+        return h
 
     def _violation(self, groups: list[_Group], fr: Frames | None) -> float:
         worst = 0.0

@@ -108,6 +108,9 @@ class RefineOptions:
         constraints; the input's own foot position may be the artifact) or "auto"
         ("tracks" when there are tracks).
     Solver
+        ``optimize_slides``: slide joints carry a character's animated bone translations
+        (squash and stretch); by default they keep the input's values and are left out
+        of the optimisation (the linear algebra is cubic in the free dofs).
         ``window``/``overlap`` (frames; window None: one piece), ``solver``
         (:class:`SolverOptions`), ``reports`` (run the checks before and after),
         ``scale`` (m; default the model's), ``progress`` (tqdm over windows).
@@ -118,7 +121,7 @@ class RefineOptions:
     track_outlier: float | None = 3.0
     keypoint_sigma_rel: float = 0.01
     closeness_rel: float = 0.05
-    closeness_max_rad: float = 0.2
+    closeness_max_rad: float = 0.05
     smooth_cutoff_hz: float | None = 6.0
     lever_min_rel: float = 0.05
     contacts: bool = True
@@ -131,6 +134,7 @@ class RefineOptions:
     self_collision_clearance: float = 5e-4
     tolerance_rel: float = 1e-3
     anchors: str = "auto"
+    optimize_slides: bool = False
     window: int | None = 64
     overlap: int = 16
     solver: SolverOptions = field(default_factory=SolverOptions)
@@ -394,7 +398,8 @@ def build_problem(
             schedule = contacts
             if schedule.num_frames != q.shape[0]:
                 raise InputError(
-                    f"the contact schedule has {schedule.num_frames} frames, the motion {q.shape[0]}"
+                    f"the contact schedule has {schedule.num_frames} frames, "
+                    f"the motion {q.shape[0]}"
                 )
         else:
             schedule = ContactSchedule.detect(
@@ -416,7 +421,11 @@ def build_problem(
                 scale=tol,
             )
         )
-    problem = Problem(model, q, fps, tuple(terms), tuple(cons))
+    frozen = np.zeros(model.nv, bool)
+    if not opt.optimize_slides:
+        for j in np.flatnonzero(model.jnt_type == mujoco.mjtJoint.mjJNT_SLIDE):
+            frozen[int(model.jnt_dofadr[j])] = True
+    problem = Problem(model, q, fps, tuple(terms), tuple(cons), frozen=frozen)
     # Per-track robust weights from the whole clip at the input, shared by all windows
     # (so every window and every report evaluates the same objective).
     sw = __import__("retarget.optimize", fromlist=["Sweep"]).Sweep(model, threads=1)

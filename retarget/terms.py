@@ -115,7 +115,8 @@ class BlendedPoints:
         sums = w.sum(axis=1)
         if K and np.any(np.abs(sums - 1.0) > 1e-6):
             raise InputError(
-                f"blend weights of point {int(np.argmax(np.abs(sums - 1.0) > 1e-6))} do not sum to 1"
+                f"blend weights of point {int(np.argmax(np.abs(sums - 1.0) > 1e-6))} "
+                "do not sum to 1"
             )
         object.__setattr__(self, "bodies", b)
         object.__setattr__(self, "local", np.where((b >= 0)[..., None], loc, 0.0))
@@ -149,7 +150,8 @@ class BlendedPoints:
         j = np.asarray(skin.joints)  # type: ignore[attr-defined]
         if j.size and int(j.max()) >= len(ids):
             raise InputError(
-                f"the skin prior routes to joint {int(j.max())}, but only {len(ids)} bodies are given"
+                f"the skin prior routes to joint {int(j.max())}, "
+                f"but only {len(ids)} bodies are given"
             )
         bodies = np.where(j >= 0, ids[np.where(j >= 0, j, 0)], -1)
         return cls(bodies, anchors, skin.weights)  # type: ignore[attr-defined]
@@ -485,7 +487,7 @@ class Closeness(Term):
     def linearize(self, fr: Frames, ne: NormalEquations) -> float:
         d = self.tan.difference(self.reference, fr.qpos)
         w = np.broadcast_to(1.0 / self.sigma**2, d.shape)
-        T, nv = d.shape
+        nv = d.shape[1]
         L = self.tan.layout
         # Scalar and translation dofs: d + δ.
         idx = np.arange(nv)
