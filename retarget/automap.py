@@ -772,7 +772,7 @@ def propose_mapping(
                 "body",
                 pw,
                 ow,
-                np.round(np.asarray(off, dtype=np.float64), 5),
+                np.round(np.asarray(off, dtype=np.float64), 5) + 0.0,  # no "-0.0" in files
                 limb,
                 seg,
             )

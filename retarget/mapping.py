@@ -814,7 +814,14 @@ def _emit(m: Mapping) -> str:
         out += ["", "# Robot bodies that touch the ground, and the source points that decide when."]
     for f in d["foot"]:
         out += ["", "[[foot]]"] + [f"{k} = {_val(v)}" for k, v in f.items()]
-    out += ["", "# Keypoints: a source joint or end site drives a robot body or a site."]
+    out += [
+        "",
+        "# Keypoints: a source joint or end site drives a robot body (body = ...) or site",
+        "# (site = ...). limb: the length factor scaling the segment from the point's mapped",
+        '# parent; segment: "scaled" (the source\'s segment, scaled) or "robot" (the robot\'s',
+        "# own offset from the parent point, turned as the source joint turns: hips and",
+        "# shoulders on a rigid pelvis or chest).",
+    ]
     for p in d["point"]:
         out += ["", "[[point]]"] + [f"{k} = {_val(v)}" for k, v in p.items()]
     return "\n".join(out) + "\n"

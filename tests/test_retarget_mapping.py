@@ -225,3 +225,30 @@ def test_robot_points_match_mujoco(g1: mujoco.MjModel) -> None:
     body_expected = d.xpos[b] + quat_to_matrix(d.xquat[b]) @ [0.0, 0.05, -0.1]
     np.testing.assert_allclose(p[1], body_expected, atol=1e-12)
     assert re.fullmatch(r"Hips->left_foot", pts.names[0])
+
+
+@pytest.mark.parametrize(
+    ("name", "source", "robot"),
+    [
+        ("cmu_to_g1.toml", "cmu_01_01.bvh", "unitree_g1/g1.xml"),
+        ("fox_to_go1.toml", "fox-animations.glb", "unitree_go1/go1.xml"),
+    ],
+)
+def test_example_maps_load_and_fit(name: str, source: str, robot: str) -> None:
+    """The documented example maps read, name only existing joints and bodies, and
+    equal what --auto-map proposes today (they were written by it)."""
+    import act_phys
+    from retarget.automap import propose_mapping
+
+    root = Path(__file__).resolve().parents[1]
+    m = load_mapping(root / "examples" / "maps" / name)
+    data = root / "examples" / "data" / source
+    sk = (
+        act_phys.load_asset(data).skeleton
+        if source.endswith(".glb")
+        else act_phys.load(data).skeleton
+    )
+    model = mujoco.MjModel.from_xml_path(str(ROBOTS / robot))
+    m.validate(skeleton=sk, model=model)
+    proposed = propose_mapping(sk, model)
+    assert m.points == proposed.points and m.feet == proposed.feet
