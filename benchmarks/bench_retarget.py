@@ -186,12 +186,12 @@ def main() -> None:
             "| "
             + "metric".ljust(w0)
             + " | "
-            + " | ".join(c.ljust(w) for c, w in zip(cols, widths))
+            + " | ".join(c.ljust(w) for c, w in zip(cols, widths, strict=True))
             + " |"
         )
         print("|" + "-" * (w0 + 2) + "|" + "|".join("-" * (w + 2) for w in widths) + "|")
         for k in keys:
-            cells = " | ".join(rows[c][k].ljust(w) for c, w in zip(cols, widths))
+            cells = " | ".join(rows[c][k].ljust(w) for c, w in zip(cols, widths, strict=True))
             print(f"| {k.ljust(w0)} | {cells} |")
 
 
