@@ -607,7 +607,7 @@ def _robot_parts(m: mujoco.MjModel, q: Array, forward: Array, up: Array, notes: 
         for b in range(1, m.nbody):
             kids.setdefault(int(m.body_parentid[b]), []).append(b)
         leaves = [b for b in range(1, m.nbody) if b not in kids and b not in leg_bodies]
-        arms: dict[str, list[int]] = {}
+        arms: dict[str, tuple[float, list[int]]] = {}
         for lf in leaves:
             chain = ancestors(lf)[::-1]
             if root not in chain:
@@ -627,8 +627,8 @@ def _robot_parts(m: mujoco.MjModel, q: Array, forward: Array, up: Array, notes: 
             if not side or length < 0.15 * H or len(arm) < 3:
                 continue
             if side not in arms or length > arms[side][0]:
-                arms[side] = [length, arm]  # type: ignore[list-item]
-        for side, (_, arm) in arms.items():  # type: ignore[misc]
+                arms[side] = (length, arm)
+        for side, (_, arm) in arms.items():
             chest, c = arm[0], arm[1:]
             ie = next((i for i, b in enumerate(c) if _is_elbow(_body_name(m, b))), None)
             if ie is None:
@@ -772,7 +772,7 @@ def propose_mapping(
                 "body",
                 pw,
                 ow,
-                np.round(np.asarray(off, dtype=np.float64), 5) + 0.0,  # no "-0.0" in files
+                np.asarray(np.round(off, 5) + 0.0, dtype=np.float64),  # no "-0.0" in files
                 limb,
                 seg,
             )

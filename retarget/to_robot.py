@@ -480,8 +480,8 @@ def prepare(
                 f"foot body {mapping.feet[fi].robot!r} has no collision geometry to stand on"
             )
         sole = float(np.min(geom_lowest_z(model, d, np.asarray(sub))))
-        for k in np.flatnonzero(point_foot == fi):
-            standing[k] = float(fit.robot_ref[k, 2] - sole)
+        for kf in np.flatnonzero(point_foot == fi):
+            standing[kf] = float(fit.robot_ref[kf, 2] - sole)
     fidx = np.flatnonzero(point_foot >= 0)
 
     # -- contacts per foot point, from the source point each one follows
@@ -495,8 +495,8 @@ def prepare(
     )
     F = len(mapping.feet)
     c_feet = np.zeros((motion.num_frames, F), dtype=bool)
-    for i, k in enumerate(fidx):
-        c_feet[:, point_foot[k]] |= c_pts[:, i]
+    for i, kf in enumerate(fidx):
+        c_feet[:, point_foot[kf]] |= c_pts[:, i]
     # A foot with no mapped point on it decides its contacts from its source points.
     for fi in range(F):
         if not np.any(point_foot == fi):
@@ -527,7 +527,8 @@ def prepare(
     if opt.foot_lock:
         radius = opt.lock_radius_rel * scale_src * fit.uniform
         n_blend = max(1, round(opt.lock_blend * motion.fps))
-        for i, k in enumerate(fidx):
+        for i, kf in enumerate(fidx):
+            k = int(kf)
             free = targets[:, k].copy()  # the unlocked trajectory, for the blends
             runs = _runs(c_pts[:, i])
             for a, e in runs:
@@ -580,7 +581,7 @@ def prepare(
         if len(cols) >= 2:
             flat[:, fi] = np.all(c_pts[:, cols], axis=1)
     w_pos = np.broadcast_to(np.array([p.position_weight for p in mapping.points]), (T, P)).copy()
-    a = float(fit.leg_robot) if fit.leg_robot else 0.5
+    lever = float(fit.leg_robot) if fit.leg_robot else 0.5
     o_idx = [k for k, p in enumerate(mapping.points) if p.orientation_weight > 0]
     helper_bodies, helper_local, helper_names, helper_w = [], [], [], []
     helper_t = []
@@ -596,16 +597,16 @@ def prepare(
             R_t = R_t.copy()
             R_t[on] = _heading_only(R_t[on], R_ref, up_r)
             w_t[on] = np.maximum(w_t[on], opt.flat_foot_weight)
-        w = w_t / (4.0 * a * a)
+        w = w_t / (4.0 * lever * lever)
         for axis in range(3):
             for sgn in (1.0, -1.0):
-                e = np.zeros(3)
-                e[axis] = sgn * a
+                arm = np.zeros(3)
+                arm[axis] = sgn * lever
                 helper_bodies.append(b)
-                helper_local.append(pts.local[k] + e)
+                helper_local.append(pts.local[k] + arm)
                 helper_names.append(f"{pts.names[k]}:rot{'xyz'[axis]}{'+' if sgn > 0 else '-'}")
                 helper_w.append(w)
-                helper_t.append(targets[:, k] + R_t @ e)
+                helper_t.append(targets[:, k] + R_t @ arm)
     if helper_bodies:
         helpers = PointSet(
             np.asarray(helper_bodies, np.int64), np.asarray(helper_local), tuple(helper_names)

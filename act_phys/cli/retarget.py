@@ -159,6 +159,7 @@ def run(args: argparse.Namespace) -> int:
     )
     s = report.summary
     err = rm.keypoint_error
+    assert err is not None  # to_robot always measures it
     unreachable = rm.info.get("unreachable_frames", [])
     lines = [
         f"{rm.num_frames} frames at {rm.fps:g} fps onto {args.robot.name} -> {out}",
