@@ -95,7 +95,7 @@ def test_jitter_amplitude_recovered():
     assert noisy.summary["jitter_mm"] == pytest.approx(1000 * sigma, rel=0.1)
     # the vigorous smooth motion (forearm tip at ~2 m/s) leaks 0.012 mm
     assert clean.summary["jitter_mm"] < 0.01 * 1000 * sigma
-    assert noisy.thresholds["jitter_window_frames"] == 9
+    assert noisy.thresholds["jitter_filter_frames"] == 7
 
 
 def test_jitter_localised_in_time():
@@ -132,3 +132,48 @@ def test_short_clip_and_bad_input():
     assert r.summary["root_acc_max"] == 0.0
     with pytest.raises(InputError):
         smoothness.run(CheckContext(m, np.tile(m.qpos0, (3, 1)), 30.0), spike_g=0)
+
+
+@pytest.mark.parametrize("f_ratio", [1 / 12, 1 / 8, 1 / 6])
+def test_jitter_filter_gain_on_a_sinusoid(f_ratio):
+    # the 7-frame filter is the sixth difference / sqrt(924): its residual of a sinusoid
+    # at f = f_ratio * fps is exactly A (2 sin(pi f_ratio))^6 / sqrt(924), whatever fps
+    A, T = 0.3, 400
+    k = np.arange(T)
+    x = np.zeros((T, 1, 3))
+    x[:, 0, 0] = A * np.sin(2 * np.pi * f_ratio * k + 0.3)
+    res, retention = smoothness.jitter_residual(x)
+    # one residual degree of freedom: x - Hx = -h[0] * (sixth difference), so the
+    # white-noise retention is 924 h[0]^2 (924 = C(12, 6), the sum of squared taps)
+    assert retention == pytest.approx(924 * smoothness.savgol_coeffs(7, 5)[0] ** 2, rel=1e-9)
+    gain = (2 * np.sin(np.pi * f_ratio)) ** 6 / np.sqrt(924)
+    centre = k[3 : T - 3]  # frame of each residual
+    expect = A * gain * np.abs(np.sin(2 * np.pi * f_ratio * centre + 0.3))
+    np.testing.assert_allclose(np.abs(res[:, 0, 0]), expect, atol=1e-12)
+    # below fps / 6 it keeps under 3.3 % of the motion; white noise comes out at 100 %
+    assert gain <= 1 / np.sqrt(924) + 1e-12
+
+
+@pytest.mark.parametrize("fps", [30.0, 120.0])
+def test_jitter_flag_per_frame(fps):
+    # noise on the root alone (the hardest case: three numbers per frame), 4x the
+    # tolerance of 0.5 % of the 1 m scale, over the middle third of the clip
+    T, sigma = int(10 * fps), 0.02
+    m = arm_model()
+    q = smooth_qpos(m, T, fps)
+    a, b = T // 3, 2 * T // 3
+    rng = np.random.default_rng(3)
+    q[a:b, :3] += rng.normal(scale=sigma, size=(b - a, 3))
+    r = smoothness.run(CheckContext(m, q, fps, scale=1.0))
+    flag = r.series["jitter"]
+    assert r.thresholds["jitter_tolerance_m"] == pytest.approx(0.005)
+    assert r.thresholds["jitter_flag_window_frames"] == 7
+    # the median keeps the edges: flagged inside, and nothing beyond the filter's reach
+    # (3 frames) plus one
+    assert flag[a + 3 : b - 3].all()
+    assert not flag[: a - 4].any() and not flag[b + 4 :].any()
+    local = r.series["jitter_local_mm"][a + 3 : b - 3]
+    # a median of a 3-dof chi-square reads low by at most 11 %
+    assert 0.85 * 20.0 < np.sqrt(np.mean(local**2)) < 1.02 * 20.0
+    assert r.summary["jitter_frames_pct"] == pytest.approx(100 * flag.mean())
+    assert r.summary["jitter_mm"] == pytest.approx(20.0 * np.sqrt((b - a) / (T - 6)), rel=0.1)

@@ -207,7 +207,7 @@ def check(
         )
     smooth = _optional_family("smoothness")
     if smooth is not None:
-        results.append(smooth.run(ctx, **dict(fo.get("smoothness", {}))))
+        results.append(smooth.run(ctx, **{"options": opt, **dict(fo.get("smoothness", {}))}))
     results.extend(_track_families(ctx, tracks, skin, gt, joint_map, fo))
     if positions is not None:
         results.append(_bone_family(ctx, positions, parents, joint_map, fo))

@@ -110,6 +110,9 @@ class CheckOptions:
     ballistic_window : length (s) of the parabola fits inside an unsupported run that
         is not ballistic as a whole.
     self_penetration_tolerance : depth (m) above which a body-body overlap counts.
+    jitter_tolerance_rel, jitter_tolerance : a frame is jittery when the positional
+        jitter (over bodies, coordinates and 7 frames) exceeds this (default 0.5 % of
+        scale: 4.6 mm for a human; see :mod:`act_phys.checks.smoothness`).
     joint_limit_tolerance_deg : excess (deg) above which a joint counts as beyond its
         range; ``joint_limit_tolerance_m`` the same for slide joints.
     worst : how many worst bodies / pairs / joints the report lists.
@@ -130,6 +133,8 @@ class CheckOptions:
     ballistic_noise: float | None = None
     ballistic_window: float = 0.3
     self_penetration_tolerance: float = 0.001
+    jitter_tolerance_rel: float = 0.005
+    jitter_tolerance: float | None = None
     joint_limit_tolerance_deg: float = 0.5
     joint_limit_tolerance_m: float = 0.001
     worst: int = 5

@@ -13,20 +13,43 @@ hinge joints only this is exactly "mean abs third difference of joint angles × 
 the definition of the GMR baseline. Free, slide and fixed joints are left out.
 
 Jitter (mm). The high-frequency part of the body positions: each body's world position
-minus its local quintic fit over a window of about ``jitter_window`` seconds, at least 9
-frames (a Savitzky–Golay smoother, which passes the underlying motion's polynomial
-content up to degree 5 through unchanged, so a fast but smooth motion leaves almost no
-residual, unlike a Gaussian smoother that flattens every curve: on a test arm whose
-hand moves at 2 m/s the clean residual is 0.12 mm at 20 fps and 0.02 mm at 30-120 fps,
-where a cubic fit leaks 0.2-0.8 mm). The residual of white
-noise through this filter keeps a known share ``1 - 2 h0 + sum h²`` of its variance
-(``h`` the filter taps); dividing it out makes ``jitter_mm`` an unbiased estimate of the
-per-coordinate standard deviation of noise added to the positions: positions with
-i.i.d. noise of σ mm per coordinate score σ. ``jitter_mm`` is the RMS over bodies,
-coordinates and the frames where the window fits; the per-frame series is the RMS over
-bodies and coordinates. Aggregate
-the series over a span of frames as an RMS (the square root of the mean square), not
-as a mean: a mean of per-frame RMS values is biased low.
+minus its local polynomial fit of degree ``w - 2`` over ``w = jitter_frames`` (7) frames,
+a Savitzky–Golay residual with a single degree of freedom, i.e. the sixth finite
+difference scaled. The residual of white noise through this filter keeps a known share
+``1 - 2 h0 + sum h²`` of its variance (``h`` the filter taps); dividing it out makes
+``jitter_mm`` an unbiased estimate of the per-coordinate standard deviation of noise
+added to the positions: positions with i.i.d. noise of σ mm per coordinate score σ.
+
+Why seven frames at every frame rate, not a window in seconds: the residual of a sixth
+difference is ``(2 sin(π f / fps))^6 / sqrt(924)`` of a sinusoid of frequency ``f``,
+below 4 % up to ``fps / 6`` and then rising steeply, so it keeps white noise (flat up to
+``fps / 2``) and rejects the motion below ``fps / 6``; a wider window, or a lower degree,
+leaks more of a fast gait. Measured on the clean clips as the detection benchmark
+prepares them (RMS over bodies, in % of scale; the previous smoother, a quintic over
+max(0.2 s, 9 frames), in brackets): fox Walk 0.09 (0.17), fox Run 1.63 (2.77), horse
+Trot 0.25 (0.37), bird Walk 0.36 (0.47), CMU 01_01 at 120 fps 0.035 (0.087: its 25-frame
+window leaked the capture's own motion). The fox Run
+(paws at up to 15 m/s, half a metre per frame at 30 fps) is faster than its frame rate
+resolves: no temporal smoother tells its motion from noise, and 1.6 % of scale is its
+measured floor. The estimate of a 1 %-of-scale noise on a clip whose clean floor is
+``c`` reads ``sqrt(1 + c²)`` %: within 10 % for every clean clip above but the fox Run.
+
+``jitter_mm`` is the RMS over bodies, coordinates and the frames where the filter fits;
+the per-frame series ``jitter_mm`` the RMS over bodies and coordinates. Aggregate that
+series over a span of frames as an RMS (the square root of the mean square), not as a
+mean: a mean of per-frame RMS values is biased low.
+
+Jitter flag. ``jitter_local_mm`` is the square root of the *median* of the per-frame mean
+squares over ``jitter_flag_frames`` (7) centred frames, and ``jitter`` marks the frames
+where it exceeds ``jitter_tolerance`` (0.5 % of scale,
+:class:`~act_phys.checks.CheckOptions`). A single frame's value is a poor estimate when
+the noise has few sources (noise on the root alone moves every body the same way: three
+numbers per frame, and neighbouring residuals of a sixth difference are correlated by
+-0.86), so the flag pools neighbours; a median rather than a mean keeps the edges of a
+noisy stretch where they are (a mean over 7 frames of a noise 4x the tolerance reads
+above it 3 frames beyond the stretch), at the price of reading low by up to 11 % (the
+median of a chi-square with 3 degrees of freedom over its mean) when the noise has few
+sources. The filter itself reaches 3 frames: a frame next to a noisy one is not smooth.
 
 Root acceleration spikes. The root body's linear acceleration by second differences of
 its position, ``|a|`` (m/s²). A frame is a spike when ``|a|`` exceeds both an absolute
@@ -43,10 +66,11 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.signal import savgol_coeffs
 
-from act_phys.checks.base import CheckContext, FamilyResult
+from act_phys.checks.base import CheckContext, CheckOptions, FamilyResult
 from act_phys.errors import InputError
 
 __all__ = [
+    "JITTER_FRAMES",
     "NAME",
     "interval_velocities",
     "jitter_residual",
@@ -107,40 +131,49 @@ def joint_jerk(
     return out, [j for j, _, _ in joints]
 
 
-#: Degree of the local polynomial fit of the jitter smoother.
-JITTER_ORDER = 5
-
-
-def _window(fps: float, seconds: float) -> int:
-    w = max(round(seconds * fps), JITTER_ORDER + 4)
-    return w if w % 2 else w + 1
+#: Frames of the jitter filter by default (a polynomial of degree 5 through 7 frames).
+JITTER_FRAMES = 7
+#: Frames over which the per-frame jitter flag takes its RMS, by default.
+JITTER_FLAG_FRAMES = 7
 
 
 def jitter_residual(
-    positions: NDArray[np.float64], fps: float, window_s: float = 0.2
-) -> tuple[NDArray[np.float64], int, float]:
-    """High-frequency residual of positions (T, N, 3) against a local quintic fit.
+    positions: NDArray[np.float64], frames: int = JITTER_FRAMES
+) -> tuple[NDArray[np.float64], float]:
+    """High-frequency residual of positions (T, N, 3) against a local polynomial fit of
+    degree ``frames - 2`` over ``frames`` frames (odd, >= 3).
 
     Returns
     -------
-    residual : (T - w + 1, N, 3) at frames ``h .. T - h - 1`` (``h = w // 2``), m,
+    residual : (T - w + 1, N, 3) at frames ``h .. T - h - 1`` (``h = frames // 2``), m,
         already divided by the square root of the filter's white-noise retention, so its
         RMS estimates the per-coordinate noise standard deviation.
-    w : the window in frames (odd, >= 9).
     retention : the share of a white noise's variance the residual keeps.
     """
-    w = _window(fps, window_s)
+    w = int(frames)
+    if w < 3 or w % 2 == 0:
+        raise InputError(f"jitter_frames must be an odd number >= 3, got {frames!r}")
     T = positions.shape[0]
+    h = savgol_coeffs(w, w - 2)  # symmetric taps, centre at w // 2
+    half = w // 2
+    retention = float(1.0 - 2.0 * h[half] + np.sum(h * h))
     if T < w:
-        return np.zeros((0, *positions.shape[1:])), w, 1.0
-    h = savgol_coeffs(w, JITTER_ORDER)  # symmetric taps, centre at w // 2
+        return np.zeros((0, *positions.shape[1:])), retention
     smooth = np.zeros((T - w + 1, *positions.shape[1:]))
     for k in range(w):
         smooth += h[k] * positions[k : T - w + 1 + k]
-    half = w // 2
     res = positions[half : T - half] - smooth
-    retention = float(1.0 - 2.0 * h[half] + np.sum(h * h))
-    return res / np.sqrt(retention), w, retention
+    return res / np.sqrt(retention), retention
+
+
+def _running_median(x: NDArray[np.float64], n: int) -> NDArray[np.float64]:
+    """Median of ``x`` (T,) over a centred window of ``n`` (odd) samples, truncated at
+    the ends (edge samples repeated, so a window keeps ``n`` values)."""
+    k = n // 2
+    if x.size == 0 or k == 0:
+        return x.copy()
+    padded = np.pad(x, k, mode="edge")
+    return np.median(np.lib.stride_tricks.sliding_window_view(padded, n), axis=1)
 
 
 def root_acceleration(positions: NDArray[np.float64], fps: float) -> NDArray[np.float64]:
@@ -164,7 +197,9 @@ def run(
     *,
     spike_g: float = 2.0,
     spike_z: float = 6.0,
-    jitter_window: float = 0.2,
+    jitter_frames: int = JITTER_FRAMES,
+    jitter_flag_frames: int = JITTER_FLAG_FRAMES,
+    options: CheckOptions | None = None,
 ) -> FamilyResult:
     """Jerk, jitter and root acceleration spikes of a qpos trajectory.
 
@@ -175,23 +210,30 @@ def run(
         Absolute floor of a root acceleration spike, in units of g.
     spike_z : float
         Robust z-score a spike must also exceed.
-    jitter_window : float
-        Length of the local quintic fit, s (at least 9 frames, odd).
+    jitter_frames : int
+        Frames of the jitter filter (odd, >= 3; polynomial degree ``jitter_frames - 2``).
+    jitter_flag_frames : int
+        Frames (odd, >= 1) over which the jitter flag takes its median mean square.
+    options : CheckOptions
+        ``jitter_tolerance`` (default 0.5 % of scale) for the per-frame flag.
 
     Returns
     -------
     FamilyResult
         series: ``jerk`` (T,) rad/s³, mean over joints of the stencil on frames
         ``t-1 .. t+2`` (NaN at frames 0, T-2, T-1); ``jitter_mm`` (T,) (NaN where the
-        window does not fit); ``root_acc`` (T,) m/s² (NaN at the ends);
-        ``root_acc_spike`` (T,) bool.
+        filter does not fit); ``jitter_local_mm`` (T,) the root of its median square
+        over the flag window; ``jitter`` (T,) bool, ``jitter_local_mm`` above the
+        tolerance; ``root_acc`` (T,) m/s² (NaN at the ends); ``root_acc_spike`` (T,) bool.
         summary: ``jerk`` (rad/s³), ``jerk_max`` (worst joint's mean), ``jitter_mm``,
-        ``jitter_max_body_mm``, ``root_acc_spike_frames``, ``root_acc_max`` (m/s²).
+        ``jitter_max_body_mm``, ``jitter_frames_pct``, ``root_acc_spike_frames``,
+        ``root_acc_max`` (m/s²).
     """
     if not spike_g > 0 or not spike_z > 0:
         raise InputError(f"spike_g and spike_z must be positive, got {spike_g}, {spike_z}")
-    if not jitter_window > 0:
-        raise InputError(f"jitter_window must be positive, got {jitter_window}")
+    if int(jitter_flag_frames) != jitter_flag_frames or jitter_flag_frames < 1:
+        raise InputError(f"jitter_flag_frames must be an int >= 1, got {jitter_flag_frames}")
+    opt = options or CheckOptions()
     m, fps, T = ctx.model, ctx.fps, ctx.num_frames
     g = float(np.linalg.norm(m.opt.gravity)) or G0
 
@@ -207,18 +249,24 @@ def run(
     # Jitter ---------------------------------------------------------------------------
     bodies = np.array([b for b in range(1, m.nbody) if m.body_weldid[b] != 0], dtype=np.int64)
     jitter_series = np.full(T, np.nan)
+    local = np.full(T, np.nan)
     jitter_mm = jitter_body_max = None
-    wframes = None
     body_rms = np.zeros(0)
+    tol = opt.absolute("jitter_tolerance", ctx.scale)
+    nflag = int(jitter_flag_frames)
+    nflag += 1 - nflag % 2  # odd: centred
     if bodies.size:
-        res, wframes, _ = jitter_residual(ctx.xpos[:, bodies], fps, jitter_window)
+        res, _ = jitter_residual(ctx.xpos[:, bodies], jitter_frames)
         if res.shape[0]:
-            half = wframes // 2
+            half = int(jitter_frames) // 2
             sq = res * res
-            jitter_series[half : T - half] = 1000.0 * np.sqrt(sq.mean(axis=(1, 2)))
+            ms = sq.mean(axis=(1, 2))  # per-frame mean square
+            jitter_series[half : T - half] = 1000.0 * np.sqrt(ms)
             jitter_mm = float(1000.0 * np.sqrt(sq.mean()))
             body_rms = 1000.0 * np.sqrt(sq.mean(axis=(0, 2)))
             jitter_body_max = float(body_rms.max())
+            local[half : T - half] = 1000.0 * np.sqrt(_running_median(ms, nflag))
+    flag = np.nan_to_num(local, nan=0.0) > 1000.0 * tol
 
     # Root acceleration spikes -------------------------------------------------------
     root = _root_body(m)
@@ -237,6 +285,7 @@ def run(
         "jerk_max": float(per_joint.max()) if jj.size else None,
         "jitter_mm": jitter_mm,
         "jitter_max_body_mm": jitter_body_max,
+        "jitter_frames_pct": float(100.0 * flag.mean()),
         "root_acc_spike_frames": int(spikes.sum()),
         "root_acc_max": float(inner.max()) if inner.size else None,
     }
@@ -244,10 +293,11 @@ def run(
         "spike_g": float(spike_g),
         "spike_z": float(spike_z),
         "root_acc_spike_m_s2": float(thr),
-        "jitter_window_s": float(jitter_window),
+        "jitter_filter_frames": float(jitter_frames),
+        "jitter_flag_window_frames": float(nflag),
+        "jitter_tolerance_m": tol,
+        "jitter_tolerance_rel": tol / ctx.scale,
     }
-    if wframes is not None:
-        thresholds["jitter_window_frames"] = float(wframes)
     details = {
         "worst_jerk_joints": {
             m.joint(jids[i]).name or f"joint{jids[i]}": float(per_joint[i]) for i in worst
@@ -264,6 +314,8 @@ def run(
     series = {
         "jerk": jerk_series,
         "jitter_mm": jitter_series,
+        "jitter_local_mm": local,
+        "jitter": flag,
         "root_acc": acc,
         "root_acc_spike": spikes,
     }
