@@ -42,12 +42,10 @@ care). Detected frames per family:
   mean excess over P.
 - selfpen: ``self_penetration.depth > tolerance`` (the deepest pair of the frame);
   magnitude: mean depth over P. The row ``selfpen/pair`` scores only the labelled body
-  pair, from the check's own collision pass (``CheckContext.contacts``), which the
-  report does not expose per pair.
-- jitter: root-position noise of std σ = 1 % of scale. The smoothness family has a
-  per-frame jitter series but no per-frame flag, so this benchmark flags a frame when
-  the RMS of ``smoothness.jitter_mm`` over a centred window of ~1/6 s exceeds 0.5 % of
-  scale (stated, not a check threshold); magnitude: RMS of ``jitter_mm`` over P vs σ.
+  pair, from the report's per-pair series ``self_penetration.pair_depth``.
+- jitter: root-position noise of std σ = 1 % of scale; ``smoothness.jitter`` (the RMS
+  jitter over bodies and 1/6 s above its tolerance, 0.5 % of scale); magnitude: RMS of
+  the per-frame ``smoothness.jitter_mm`` over P vs σ.
 
 ``clean`` is the same detector on the clean clip over all frames (share of frames
 flagged) and the same magnitude statistic over the labelled frames: what "near zero"
@@ -64,6 +62,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.ndimage import gaussian_filter1d
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import machine
@@ -88,6 +87,8 @@ CLIPS = [
 ]
 QUICK = [("fox", "Walk"), ("cmu", "01_01[0:480]")]
 MIN_SKATE = 6  # frames
+MIN_SECONDS = 16.0  # a cycle is looped to at least this long (and at least 3 times)
+JITTER_REL = 0.02  # positional jitter injected, fraction of scale (4x the check's tolerance)
 
 
 @dataclass
@@ -126,11 +127,21 @@ def prepare(asset_name: str, clip_name: str) -> Clip:
     fps = float(motion.fps)
     adr = _free_adr(model)
     notes = []
-    raw = act_phys.check(model, q.copy(), fps, floor="auto")  # check freezes its input
+    raw = act_phys.check(model, q, fps, floor="auto")
     floor = float(raw.floor["height_m"])
     q[:, adr + 2] -= floor
     notes.append(f"floor {floor * 1000:+.1f} mm")
-    ctx = CheckContext(model, q.copy(), fps)
+    # A cycle: the last pose within 1.5 median frame steps of the first. The glTF clips
+    # are sampled from the first key time, so the last frame lies within a frame of the
+    # period: it repeats the first pose (drop it) when it is nearer than half a step.
+    p = motion.positions()
+    step = float(np.median(np.linalg.norm(p[1:] - p[:-1], axis=-1).mean(axis=1)))
+    wrap = float(np.linalg.norm(p[0] - p[-1], axis=-1).mean())
+    cyclic = asset_name != "cmu" and wrap <= 1.5 * step
+    if cyclic and wrap < 0.5 * step:
+        q = q[:-1]
+    T = len(q)
+    ctx = CheckContext(model, q, fps)
     scale = ctx.scale
     bodies, _ = resolve_contact_bodies(model, None)
     if bodies.size:
@@ -143,38 +154,32 @@ def prepare(asset_name: str, clip_name: str) -> Clip:
         if on.any() and np.median(np.linalg.norm(v[on], axis=-1)) > opt.absolute(
             "skate_speed", scale
         ):
-            # Per frame, the velocity that stills the median in-contact foot; frames
-            # without contact take the clip's median; integrated into the root path.
-            T = len(q)
+            # Per frame, the velocity that stills the median in-contact foot (frames
+            # without contact take the clip's median), smoothed over 0.1 s (cyclically
+            # for a cycle) so the root path adds no jitter of its own, integrated.
             vel = np.tile(-np.median(v[on], axis=0), (T, 1))
             for t in range(T):
                 if on[t].any():
                     vel[t] = -np.median(v[t][on[t]], axis=0)
+            vel = gaussian_filter1d(vel, 0.1 * fps, axis=0, mode="wrap" if cyclic else "nearest")
             path = np.concatenate(([[0.0, 0.0]], np.cumsum(0.5 * (vel[1:] + vel[:-1]), 0) / fps))
             q[:, adr : adr + 2] += path
             notes.append(f"root motion {np.linalg.norm(vel.mean(axis=0)):.2f} m/s")
-    p = motion.positions()
-    step = float(np.median(np.linalg.norm(p[1:] - p[:-1], axis=-1).mean(axis=1)))
-    wrap = float(np.linalg.norm(p[0] - p[-1], axis=-1).mean())
-    if asset_name != "cmu" and wrap <= 1.5 * step:
-        T = len(q)
-        d = q[-1, adr : adr + 2] - q[0, adr : adr + 2]
-        per = d * (T / max(T - 1, 1))  # root advance per cycle
-        tiles = [q.copy() for _ in range(3)]
-        for k in range(1, 3):
+            if cyclic:
+                per = path[-1] + 0.5 * (vel[-1] + vel[0]) / fps  # advance over one period
+    if cyclic:
+        if "per" not in locals():
+            per = (q[-1, adr : adr + 2] - q[0, adr : adr + 2]) * (T / max(T - 1, 1))
+        n = max(3, int(np.ceil(MIN_SECONDS * fps / T)))
+        tiles = [q.copy() for _ in range(n)]
+        for k in range(1, n):
             tiles[k][:, adr : adr + 2] += k * per
         q = np.concatenate(tiles)
-        notes.append("looped x3")
+        notes.append(f"cycle of {T} frames looped x{n}")
     return Clip(f"{asset_name}/{clip_name}", model, q, fps, scale, ", ".join(notes))
 
 
 # ====================================================================== scoring
-
-
-def _window_rms(x: np.ndarray, n: int) -> np.ndarray:
-    x = np.nan_to_num(np.asarray(x, dtype=np.float64), nan=0.0)
-    k = np.ones(n) / n
-    return np.sqrt(np.convolve(x**2, k, mode="same"))
 
 
 def _pr(det: np.ndarray, pos: np.ndarray, dc: np.ndarray) -> tuple[float, float]:
@@ -195,7 +200,9 @@ def score(clip: Clip, art: str, report: Any, clean: Any, lab: Any, q: np.ndarray
     mask, ser = lab.mask, lab.series
     rows = []
 
-    def row(kind: str, det, det_c, pos, est, true, est_c, unit, k=1.0, net_of=None):
+    def row(
+        kind: str, det, det_c, pos, est, true, est_c, unit, k=1.0, net_of=None, dc=None, size=None
+    ):
         # Skate and jitter labels are the injected part only: net of what the clean
         # clip shows over the same frames (noise adds in quadrature, slides roughly
         # linearly). The other labels are the total depth / gap / excess.
@@ -205,7 +212,7 @@ def score(clip: Clip, art: str, report: Any, clean: Any, lab: Any, q: np.ndarray
             net = est - est_c
         else:
             net = est
-        dc = mask & ~pos
+        dc = (mask & ~pos) | (False if dc is None else dc & ~pos)
         rec, prec = _pr(det, pos, dc)
         # The same, ignoring frames the clean clip already flags (its own artifacts).
         _, prec_star = _pr(det, pos, dc | (det_c & ~pos))
@@ -213,7 +220,7 @@ def score(clip: Clip, art: str, report: Any, clean: Any, lab: Any, q: np.ndarray
             {
                 "clip": clip.name,
                 "artifact": kind,
-                "magnitude": f"{lab.magnitude * k:.3g} {unit}",
+                "magnitude": size or f"{lab.magnitude * k:.3g} {unit}",
                 "P": int(pos.sum()),
                 "dc": int(dc.sum()),
                 "recall": rec,
@@ -315,9 +322,8 @@ def score(clip: Clip, art: str, report: Any, clean: Any, lab: Any, q: np.ndarray
             "mm",
             1000.0,
         )
-        pair = set(lab.bodies)
-        pd = _pair_depth(clip, q, pair)
-        pd_c = _pair_depth(clip, clip.qpos, pair)
+        pd = _pair_depth(sp, lab.bodies)
+        pd_c = _pair_depth(spc, lab.bodies)
         row(
             "selfpen/pair",
             pd > tol,
@@ -331,23 +337,29 @@ def score(clip: Clip, art: str, report: Any, clean: Any, lab: Any, q: np.ndarray
         )
     elif art == "jitter":
         s, sc = f["smoothness"], fc["smoothness"]
-        n = max(3, round(clip.fps / 6)) | 1
-        thr = 0.005 * clip.scale * 1000.0
+        thr = s.thresholds["jitter_tolerance_m"] * 1000.0
         jm, jm_c = s.series["jitter_mm"], sc.series["jitter_mm"]
-        det = _window_rms(jm, n) > thr
-        det_c = _window_rms(jm_c, n) > thr
-        pos = mask & (ser * 1000.0 > thr) & np.isfinite(jm)
+        # A frame next to a noisy one is no longer smooth either: the check's filter
+        # (7 frames) sees a noisy frame from 3 frames away, so the frames within 3 of the
+        # labelled range are don't-care.
+        h = int(s.thresholds["jitter_filter_frames"]) // 2
+        near = np.convolve(mask.astype(float), np.ones(2 * h + 1), "same") > 0
+        realized = _displacement(clip, q)  # the positional noise actually injected
+        level = ser / lab.magnitude * JITTER_REL * clip.scale * 1000.0  # positional, mm
+        pos = mask & (level > thr) & np.isfinite(jm)
         row(
             "jitter",
-            det,
-            det_c,
+            s.series["jitter"],
+            sc.series["jitter"],
             pos,
             _rms(jm, pos) / 1000.0,
-            _rms(ser * 1000.0, pos) / 1000.0,
+            _rms(realized * 1000.0, pos) / 1000.0,
             _rms(jm_c, pos) / 1000.0,
             "mm",
             1000.0,
             net_of="quadrature",
+            dc=near,
+            size=f"{JITTER_REL * clip.scale * 1000:.3g} mm",
         )
     return rows
 
@@ -360,16 +372,24 @@ def _rms(x: np.ndarray, sel: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.asarray(x)[sel] ** 2))) if sel.any() else float("nan")
 
 
-def _pair_depth(clip: Clip, q: np.ndarray, pair: set[str]) -> np.ndarray:
-    """(T,) deepest penetration of one body pair in the checks' collision pass."""
-    ctx = CheckContext(clip.model, q, clip.fps)
-    c = ctx.contacts
-    out = np.zeros(len(q))
+def _displacement(clip: Clip, q: np.ndarray) -> np.ndarray:
+    """(T,) RMS over the moving bodies and coordinates of how far ``q`` moves the body
+    positions from the clean clip's, m."""
     m = clip.model
-    for fr, (a, b), d in zip(c.frame, c.body, c.dist, strict=True):
-        if {m.body(int(a)).name, m.body(int(b)).name} == pair:
-            out[fr] = max(out[fr], -d)
-    return out
+    bodies = [b for b in range(1, m.nbody) if m.body_weldid[b] != 0]
+    a = CheckContext(m, q, clip.fps).xpos[:, bodies]
+    b = CheckContext(m, clip.qpos, clip.fps).xpos[:, bodies]
+    return np.sqrt(np.mean((a - b) ** 2, axis=(1, 2)))
+
+
+def _pair_depth(family: Any, bodies: Any) -> np.ndarray:
+    """(T,) the report's own per-pair depth series of one body pair (0 if it never
+    touches)."""
+    pairs = [set(p) for p in family.details["pairs"]]
+    series = family.series["pair_depth"]
+    if set(bodies) not in pairs:
+        return np.zeros(series.shape[0])
+    return series[:, pairs.index(set(bodies))]
 
 
 # ====================================================================== run
@@ -383,7 +403,7 @@ def magnitudes(clip: Clip) -> dict[str, dict[str, Any]]:
         "float": {"magnitude": 0.1 * s},
         "limit": {"magnitude": 0.2},
         "selfpen": {"magnitude": 0.03 * s},
-        "jitter": {"magnitude": 0.01 * s, "body": clip.model.body(1).name, "frames": None},
+        "jitter": {"frames": None},  # magnitude set per clip (see run_clip)
     }
 
 
@@ -426,6 +446,13 @@ def run_clip(clip: Clip) -> tuple[list[dict], list[str]]:
                 body=probe.labels.details["body"],
                 frames=(a, b),
             )
+        if art == "jitter":
+            # Noise on every hinge and ball joint, its size (rad) set so that the body
+            # positions move by JITTER_REL of scale (RMS over bodies and coordinates),
+            # measured on a probe: small angles move the bodies linearly.
+            probe = inject(clip.model, clip.qpos, clip.fps, "jitter", magnitude=0.01, seed=0, **kw)
+            d0 = _rms(_displacement(clip, probe.qpos), probe.labels.mask)
+            kw.update(magnitude=0.01 * JITTER_REL * clip.scale / d0)
         try:
             out = inject(clip.model, clip.qpos, clip.fps, art, seed=0, ramp=ramp, **kw)
         except ActPhysError as exc:
