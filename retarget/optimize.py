@@ -965,8 +965,12 @@ class Solution:
     iterations : Gauss–Newton iterations done
     objective : {term name: value} at the solution
     violation : {constraint name: largest violation in its units (m, rad)} at the solution
-    history : per iteration {merit_before, merit_after, objective, step, factorizations,
-        inner, working_set, violation (tolerance units)}
+    history : per iteration {merit_before, merit_after (at that iteration's multipliers),
+        objective, objective_after, infeasibility_before/after (Σ of squared violations
+        in tolerance units), step, factorizations, inner, working_set, violation (largest,
+        tolerance units)}. Acceptance rule: every accepted step lowers the merit, or
+        lowers the infeasibility by at least 10 % while raising the objective by at most
+        10 % (+1).
     stats : timings (s) and counts
     """
 
@@ -1363,6 +1367,9 @@ class _Solver:
                 "inner": info["inner"],
                 "working_set": float(sum(int(g.work.sum()) for g in groups)),
                 "violation": viol0,
+                "infeasibility_before": h0,
+                "infeasibility_after": h_try if accepted else h0,
+                "objective_after": f_try if accepted else f,
             }
             history.append(rec)
             if not accepted:

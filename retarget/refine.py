@@ -108,9 +108,11 @@ class RefineOptions:
         constraints; the input's own foot position may be the artifact) or "auto"
         ("tracks" when there are tracks).
     Solver
-        ``optimize_slides``: slide joints carry a character's animated bone translations
-        (squash and stretch); by default they keep the input's values and are left out
-        of the optimisation (the linear algebra is cubic in the free dofs).
+        ``optimize_slides``: the slide joints ``mjcf.build`` adds (``<body>_tx/_ty/_tz``)
+        carry a character's animated bone translations (squash and stretch); by default
+        (None) those keep the input's values and are left out of the optimisation (the
+        linear algebra is cubic in the free dofs), while any other slide joint (a
+        robot's prismatic joint) is optimised. True/False: all slides or none.
         ``window``/``overlap`` (frames; window None: one piece), ``solver``
         (:class:`SolverOptions`), ``reports`` (run the checks before and after),
         ``scale`` (m; default the model's), ``progress`` (tqdm over windows).
@@ -134,7 +136,7 @@ class RefineOptions:
     self_collision_clearance: float = 5e-4
     tolerance_rel: float = 1e-3
     anchors: str = "auto"
-    optimize_slides: bool = False
+    optimize_slides: bool | None = None
     window: int | None = 64
     overlap: int = 16
     solver: SolverOptions = field(default_factory=SolverOptions)
@@ -416,15 +418,23 @@ def build_problem(
         cons.append(
             SelfCollision(
                 model,
-                margin=opt.self_collision_margin_rel * scale,
+                # Pairs must stay detected once pushed to the clearance, or the closeness
+                # would pull them back in at the next linearisation.
+                margin=max(
+                    opt.self_collision_margin_rel * scale, 4.0 * opt.self_collision_clearance, 0.005
+                ),
                 clearance=opt.self_collision_clearance,
                 scale=tol,
             )
         )
     frozen = np.zeros(model.nv, bool)
-    if not opt.optimize_slides:
+    if opt.optimize_slides is not True:
+        built = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, "act_phys_scale") >= 0
         for j in np.flatnonzero(model.jnt_type == mujoco.mjtJoint.mjJNT_SLIDE):
-            frozen[int(model.jnt_dofadr[j])] = True
+            name = model.joint(int(j)).name or ""
+            bone = built and name.endswith(("_tx", "_ty", "_tz"))
+            if opt.optimize_slides is False or bone:
+                frozen[int(model.jnt_dofadr[j])] = True
     problem = Problem(model, q, fps, tuple(terms), tuple(cons), frozen=frozen)
     # Per-track robust weights from the whole clip at the input, shared by all windows
     # (so every window and every report evaluates the same objective).

@@ -101,12 +101,14 @@ class RetargetOptions:
         Contact phases and gaps shorter than this (s) are dropped / closed.
     foot_lock : bool
         Pin foot targets in contact phases (no skating, soles on the floor).
-    lock_radius_rel : float
-        A locked phase is split where the source point drifts farther than this × the
-        source scale from the piece's median: a pivot or a shuffle gets new anchors. On
-        CMU 01_01 the stance feet drift by at most 0.15 × scale except during its turn
-        on the spot (0.44–0.66); the Mesh2Motion walks' stance feet by up to 0.25. Each
-        split is a forced step, so fewer is smoother: 0.3.
+    lock_radius_rel, lock_turn_deg : float
+        A locked phase is split where the source point drifts farther than
+        ``lock_radius_rel`` × the source scale from the piece's median, or where the
+        foot's heading (for feet with two or more points) turns by more than
+        ``lock_turn_deg``: a pivot or a shuffle gets new anchors, each a forced step.
+        On CMU 01_01 stance feet drift by at most 0.15 × scale except in its turn on the
+        spot (0.44–0.66, while the feet turn by 180°); the Mesh2Motion walks' stance
+        feet slide by up to 0.25 without turning.
     lock_blend : float
         Seconds over which a foot target leaves a pinned phase for the source's
         trajectory (and rejoins it before the next).
@@ -145,7 +147,8 @@ class RetargetOptions:
     contact_speed_rel: float = 2.0
     min_phase: float = 0.07
     foot_lock: bool = True
-    lock_radius_rel: float = 0.3
+    lock_radius_rel: float = 0.5
+    lock_turn_deg: float = 30.0
     lock_blend: float = 0.1
     swing_clearance_rel: float = 0.1
     flat_foot_weight: float = 1.0
@@ -171,6 +174,7 @@ class RetargetOptions:
             "contact_speed_rel",
             "min_phase",
             "lock_radius_rel",
+            "lock_turn_deg",
             "lock_blend",
             "swing_clearance_rel",
             "flat_foot_weight",
@@ -527,12 +531,29 @@ def prepare(
     if opt.foot_lock:
         radius = opt.lock_radius_rel * scale_src * fit.uniform
         n_blend = max(1, round(opt.lock_blend * motion.fps))
+        # A foot with two or more points has a heading (first point to the farthest
+        # other, e.g. ankle to toe): a foot turning on the spot is a pivot.
+        headings: dict[int, Array] = {}
+        for fi in range(F):
+            ks = [int(k) for k in fidx if point_foot[k] == fi]
+            if len(ks) >= 2:
+                far = max(
+                    ks[1:],
+                    key=lambda j: float(np.linalg.norm(fit.robot_ref[j] - fit.robot_ref[ks[0]])),
+                )
+                v = targets[:, far, :2] - targets[:, ks[0], :2]
+                headings[fi] = np.arctan2(v[:, 1], v[:, 0])
+        turn = np.radians(opt.lock_turn_deg)
         for i, kf in enumerate(fidx):
             k = int(kf)
             free = targets[:, k].copy()  # the unlocked trajectory, for the blends
             runs = _runs(c_pts[:, i])
             for a, e in runs:
-                for a2, e2 in _drift_split(targets[a:e, k, :2], radius):
+                hd = headings.get(int(point_foot[k]))
+                pieces = _drift_split(
+                    targets[a:e, k, :2], radius, None if hd is None else hd[a:e], turn
+                )
+                for a2, e2 in pieces:
                     seg = slice(a + a2, a + e2)
                     targets[seg, k, :2] = np.median(targets[seg, k, :2], axis=0)
                     targets[seg, k, 2] = standing[k]
@@ -658,9 +679,13 @@ def prepare(
     )
 
 
-def _drift_split(xy: Array, radius: float) -> list[tuple[int, int]]:
+def _drift_split(
+    xy: Array, radius: float, heading: Array | None = None, turn: float = np.inf
+) -> list[tuple[int, int]]:
     """Split a contact phase ``xy (n, 2)`` into pieces that each stay within ``radius``
-    of their median (a pivoting or shuffling foot gets a new anchor per piece)."""
+    of their median and, given the foot's ``heading (n,)`` (rad), turn by at most
+    ``turn`` from the piece's first frame: a pivoting or shuffling foot gets a new
+    anchor per piece."""
     out = []
     n = len(xy)
     a = 0
@@ -670,6 +695,10 @@ def _drift_split(xy: Array, radius: float) -> list[tuple[int, int]]:
             med = np.median(xy[a : e + 1], axis=0)
             if np.max(np.linalg.norm(xy[a : e + 1] - med, axis=1)) > radius:
                 break
+            if heading is not None:
+                d = np.angle(np.exp(1j * (heading[e] - heading[a])))
+                if abs(d) > turn:
+                    break
             e += 1
         out.append((a, e))
         a = e

@@ -1,0 +1,289 @@
+"""``act-phys refine PATH``: repair a motion on its MuJoCo body and keep it on its tracks.
+
+Inputs
+    ``PATH`` is a motion (BVH, glTF/GLB clip, AnyTop features, act-phys NPZ motion) or a
+    plain ``.npz`` holding a ``qpos`` array (T, nq) (and optionally ``fps``) on the model
+    given by ``--model`` (a folder from ``act-phys build`` or any MJCF file). Without
+    ``--model`` a model is built with the mjcf defaults (``mjcf.build_for_motion``: for
+    a glTF asset from its mesh with limits inferred from all its clips). ``--tracks`` is
+    a tracks NPZ with its skin prior (``act-phys tracks``); without it the motion is
+    repaired with closeness and smoothness only.
+
+Output
+    ``-o OUT``: the refined motion, ``.bvh`` or ``.npz`` (an act-phys motion) for a motion
+    input, ``.npz`` with ``qpos`` and ``fps`` for a qpos input; ``--json REPORT.json``:
+    the objective terms, constraint violations, solver statistics and the checks'
+    summaries before and after. Files are written atomically; the input is never
+    overwritten. A table of the main metrics before and after goes to stdout, a
+    progress bar over the windows to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from act_phys.errors import FormatError, InputError
+
+__all__ = ["register", "run"]
+
+#: Metrics of the before/after table: (summary key, label).
+TABLE = (
+    ("foot_skating_mm", "foot skating, mm/frame"),
+    ("penetration_max_mm", "penetration max, mm"),
+    ("floating_mm", "floating, mm"),
+    ("self_penetration_max_mm", "self-penetration max, mm"),
+    ("joint_limit_max_deg", "joint-limit excess max, deg"),
+    ("track_error_mm", "track error, mm"),
+    ("jerk", "jerk, rad/s^3"),
+)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "refine",
+        help="repair skating, penetration, joint limits and self-penetration, keep the tracks",
+        description="Trajectory optimisation of a motion on its MuJoCo body: planted feet, "
+        "nothing below the floor, joint limits, no self-penetration, on its tracks.",
+    )
+    p.add_argument("path", type=Path, help="motion file, or an .npz with a qpos array")
+    p.add_argument("--clip", help="glTF animation name (default: the first)")
+    p.add_argument(
+        "--model",
+        type=Path,
+        help="model folder from 'act-phys build' or an MJCF file (default: build one)",
+    )
+    p.add_argument("--tracks", type=Path, help="tracks + skin prior NPZ")
+    p.add_argument("-o", "--output", type=Path, required=True, help="OUT.bvh or OUT.npz")
+    p.add_argument("--json", type=Path, metavar="REPORT.json", help="write the report")
+    p.add_argument("--window", type=int, default=64, help="window length, frames (0: one piece)")
+    p.add_argument("--overlap", type=int, default=16, help="window overlap, frames")
+    p.add_argument("--floor", default=None, help="floor height in m, or 'auto' (default: z = 0)")
+    p.add_argument("--fps", type=float, help="frame rate of a qpos .npz without 'fps'")
+    p.add_argument(
+        "--contact-bodies",
+        nargs="+",
+        metavar="BODY",
+        help="bodies that touch the ground (default: contact sites / foot names)",
+    )
+    p.add_argument("--no-contacts", action="store_true", help="no contact schedule")
+    p.add_argument("--no-self-collision", action="store_true", help="skip self-collision")
+    p.add_argument("--iterations", type=int, help="Gauss–Newton iterations per window")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def _same(a: Path | None, b: Path) -> bool:
+    if a is None:
+        return False
+    try:
+        return os.path.realpath(a) == os.path.realpath(b)
+    except OSError:
+        return False
+
+
+def _load_model(path: Path) -> tuple[Any, Any]:
+    """(MjModel, JointMap | None) from a build folder or an MJCF file."""
+    import mujoco
+
+    xml = path / "model.xml" if path.is_dir() else path
+    if not xml.is_file():
+        raise FormatError(
+            "no model.xml in the model folder" if path.is_dir() else "no such file", path=xml
+        )
+    try:
+        model = mujoco.MjModel.from_xml_path(str(xml))
+    except ValueError as exc:
+        raise FormatError(f"MuJoCo cannot load the model: {exc}", path=xml) from None
+    jm = None
+    if (xml.parent / "joint_map.json").is_file():
+        from mjcf.joint_map import JointMap
+
+        jm = JointMap.load(xml.parent / "joint_map.json")
+    return model, jm
+
+
+def _read_qpos_npz(path: Path) -> tuple[np.ndarray, float | None] | None:
+    if path.suffix.lower() != ".npz":
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if "qpos" not in z.files:
+                return None
+            q = np.asarray(z["qpos"], dtype=np.float64)
+            fps = float(z["fps"]) if "fps" in z.files else None
+    except (OSError, ValueError) as exc:
+        raise FormatError(f"cannot read npz: {exc}", path=path) from None
+    return q, fps
+
+
+def _inputs(args: argparse.Namespace) -> dict[str, Any]:
+    """model, qpos, fps, joint_map and the motion (None for a qpos input)."""
+    from act_phys.io import detect_format, load, load_asset
+
+    path: Path = args.path
+    if not path.is_file():
+        raise FormatError("no such file", path=path)
+    qp = _read_qpos_npz(path)
+    if qp is not None:
+        if args.model is None:
+            raise InputError(f"{path} holds a qpos array: give the model it runs on (--model)")
+        model, jm = _load_model(args.model)
+        qpos, fps = qp
+        fps = args.fps if args.fps is not None else fps
+        if fps is None:
+            raise InputError(f"{path} has no 'fps' array: give --fps")
+        return {"model": model, "qpos": qpos, "fps": fps, "joint_map": jm, "motion": None}
+    asset = None
+    if detect_format(path) == "gltf":
+        asset = load_asset(path)
+        motion = asset.clip(args.clip)
+    else:
+        motion = load(path, clip=args.clip)
+    if args.model is not None:
+        model, jm = _load_model(args.model)
+        if jm is None:
+            raise InputError(
+                f"{args.model} has no joint_map.json, so a motion file cannot be put on it; "
+                "pass a qpos .npz instead"
+            )
+    else:
+        from mjcf import build_for_motion
+
+        built = build_for_motion(motion, asset)
+        model, jm = built.model, built.joint_map
+    return {
+        "model": model,
+        "qpos": jm.to_qpos(motion),
+        "fps": motion.fps,
+        "joint_map": jm,
+        "motion": motion,
+    }
+
+
+def _floor(text: str | None) -> float | str:
+    if text is None:
+        return 0.0
+    if text == "auto":
+        return "auto"
+    try:
+        return float(text)
+    except ValueError:
+        raise InputError(f"--floor must be a height in m or 'auto', got {text!r}") from None
+
+
+def _table(result: Any) -> str:
+    b = result.report_before.summary if result.report_before is not None else {}
+    a = result.report_after.summary if result.report_after is not None else {}
+    lines = [f"{'metric':32s} {'before':>10s} {'after':>10s}"]
+    for key, label in TABLE:
+        vb, va = b.get(key), a.get(key)
+        if vb is None and va is None:
+            continue
+        fb = "-" if vb is None else f"{vb:10.3f}"
+        fa = "-" if va is None else f"{va:10.3f}"
+        lines.append(f"{label:32s} {fb:>10s} {fa:>10s}")
+    s = result.solver
+    lines.append(
+        f"solver: {s['status']}, {s['iterations']} iterations over {int(s.get('windows', 1))} "
+        f"window(s), {s['solve_s']:.2f} s ({s['frames_per_s']:.1f} frames/s)"
+    )
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    from act_phys._atomic import atomic_path
+    from retarget.optimize import SolverOptions
+    from retarget.refine import RefineOptions, refine
+
+    out: Path = args.output
+    if _same(out, args.path):
+        raise InputError(f"the output {out} is the input; act-phys never overwrites it")
+    if args.json is not None and (_same(args.json, args.path) or _same(args.json, out)):
+        raise InputError("the report must be a file of its own (not the input or the output)")
+    if out.suffix.lower() not in (".bvh", ".npz"):
+        raise InputError(f"-o must end in .bvh or .npz, got {out}")
+    if args.window < 0 or (args.window and args.window < 8):
+        raise InputError(f"--window must be 0 (one piece) or >= 8 frames, got {args.window}")
+    kw = _inputs(args)
+    if kw["motion"] is None and out.suffix.lower() == ".bvh":
+        raise InputError("a qpos input is written as a qpos .npz; use -o OUT.npz")
+    tracks = skin = None
+    if args.tracks is not None:
+        from act_phys.io.npz import read_tracks_npz
+
+        tracks, skin = read_tracks_npz(args.tracks)
+        if skin is None:
+            raise InputError(f"{args.tracks} has no skin prior; refine needs it to use the tracks")
+    solver = (
+        SolverOptions()
+        if args.iterations is None
+        else SolverOptions(max_iterations=args.iterations)
+    )
+    opt = RefineOptions(
+        floor=_floor(args.floor),
+        contacts=not args.no_contacts,
+        self_collision=not args.no_self_collision,
+        window=args.window or None,
+        overlap=args.overlap,
+        solver=solver,
+        progress=not args.quiet,
+    )
+    contacts = None
+    if args.contact_bodies:
+        from retarget.constraints import ContactSchedule
+
+        contacts = ContactSchedule.detect(
+            kw["model"],
+            kw["qpos"],
+            kw["fps"],
+            bodies=list(args.contact_bodies),
+            floor=0.0 if opt.floor == "auto" else float(opt.floor),  # type: ignore[arg-type]
+            options=opt.contact,
+        )
+    result = refine(
+        kw["model"],
+        kw["qpos"],
+        kw["fps"],
+        tracks=tracks,
+        skin=skin,
+        contacts=contacts,
+        joint_map=kw["joint_map"],
+        options=opt,
+    )
+    if kw["motion"] is not None:
+        from act_phys.io import save
+
+        m = kw["joint_map"].to_motion(result.qpos, kw["fps"], name=kw["motion"].name)
+        save(m, out)
+    else:
+        with atomic_path(out) as tmp:
+            with open(tmp, "wb") as f:
+                np.savez(f, qpos=result.qpos, fps=np.float64(kw["fps"]))
+    print(_table(result))
+    print(f"wrote {out}")
+    if args.json is not None:
+        doc = result.to_dict()
+        doc["source"] = {
+            "path": str(args.path),
+            "clip": args.clip,
+            "tracks": str(args.tracks or ""),
+        }
+        with atomic_path(args.json) as tmp:
+            with open(tmp, "w") as f:
+                json.dump(doc, f, indent=2, default=_jsonable)
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return str(x)

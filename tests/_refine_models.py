@@ -1,0 +1,109 @@
+"""Small MuJoCo models and motions for the optimiser and refine tests (built with MjSpec)."""
+
+from __future__ import annotations
+
+import functools
+
+import mujoco
+import numpy as np
+
+from act_phys.rotations import axis_angle_to_quat
+
+_J = mujoco.mjtJoint
+_G = mujoco.mjtGeom
+
+#: Standing height of the biped's root: the foot capsules' bottoms are at z = 0.
+STAND_Z = 0.87
+
+
+@functools.lru_cache(maxsize=1)
+def biped() -> mujoco.MjModel:
+    """A free-floating biped: pelvis → (thigh: ball, cone 1.5) → (shin: knee hinge
+    [0, 2] rad) → (foot: ball, cone 0.8), capsules, a ``contact:foot_*`` site per foot,
+    a floor plane at z = 0 and the ``act_phys_scale`` numeric (0.8 m)."""
+    return biped_spec().compile()
+
+
+def biped_spec() -> mujoco.MjSpec:
+    """The MjSpec of :func:`biped` (for writing its XML)."""
+    spec = mujoco.MjSpec()
+    spec.modelname = "biped"
+    spec.add_numeric(name="act_phys_scale", data=[0.8], size=1)
+    wb = spec.worldbody
+    wb.add_geom(name="floor", type=_G.mjGEOM_PLANE, size=[0, 0, 0.05])
+    pelvis = wb.add_body(name="pelvis", pos=[0, 0, STAND_Z])
+    pelvis.add_joint(name="root", type=_J.mjJNT_FREE)
+    pelvis.add_geom(
+        name="pelvis_g", type=_G.mjGEOM_CAPSULE, fromto=[-0.1, 0, 0, 0.1, 0, 0], size=[0.05, 0, 0]
+    )
+    for side, x in (("l", 0.1), ("r", -0.1)):
+        th = pelvis.add_body(name=f"thigh_{side}", pos=[x, 0, 0])
+        th.add_joint(name=f"hip_{side}", type=_J.mjJNT_BALL, range=[0, 1.5])
+        th.add_geom(
+            name=f"thigh_{side}_g",
+            type=_G.mjGEOM_CAPSULE,
+            fromto=[0, 0, 0, 0, 0, -0.4],
+            size=[0.04, 0, 0],
+        )
+        sh = th.add_body(name=f"shin_{side}", pos=[0, 0, -0.4])
+        sh.add_joint(name=f"knee_{side}", type=_J.mjJNT_HINGE, axis=[1, 0, 0], range=[0.0, 2.0])
+        sh.add_geom(
+            name=f"shin_{side}_g",
+            type=_G.mjGEOM_CAPSULE,
+            fromto=[0, 0, 0, 0, 0, -0.4],
+            size=[0.035, 0, 0],
+        )
+        ft = sh.add_body(name=f"foot_{side}", pos=[0, 0, -0.4])
+        ft.add_joint(name=f"ankle_{side}", type=_J.mjJNT_BALL, range=[0, 0.8])
+        ft.add_geom(
+            name=f"foot_{side}_g",
+            type=_G.mjGEOM_CAPSULE,
+            fromto=[0, -0.03, -0.04, 0, 0.12, -0.04],
+            size=[0.03, 0, 0],
+        )
+        ft.add_site(name=f"contact:foot_{side}", pos=[0, 0.04, -0.07])
+    spec.compiler.degree = False
+    return spec
+
+
+def standing(T: int) -> np.ndarray:
+    """(T, nq) the biped standing still with slightly bent knees (inside all limits)."""
+    m = biped()
+    q = np.tile(m.qpos0, (T, 1))
+    q[:, 2] = STAND_Z
+    for side in ("l", "r"):
+        knee = m.joint(f"knee_{side}")
+        hip = m.joint(f"hip_{side}")
+        ankle = m.joint(f"ankle_{side}")
+        # Bend the knee by 0.2 rad, the hip by -0.1 and the ankle by -0.1 about x: the
+        # foot stays level and the leg shortens by a little (the root is lowered to match).
+        q[:, knee.qposadr[0]] = 0.2
+        q[:, hip.qposadr[0] : hip.qposadr[0] + 4] = axis_angle_to_quat(np.array([-0.1, 0.0, 0.0]))
+        q[:, ankle.qposadr[0] : ankle.qposadr[0] + 4] = axis_angle_to_quat(
+            np.array([-0.1, 0.0, 0.0])
+        )
+    d = mujoco.MjData(m)
+    d.qpos[:] = q[0]
+    mujoco.mj_kinematics(m, d)
+    lowest = min(d.geom_xpos[m.geom(f"foot_{s}_g").id][2] - 0.03 - 0.0 for s in ("l", "r"))
+    q[:, 2] -= lowest  # feet exactly on the floor
+    return q
+
+
+@functools.lru_cache(maxsize=1)
+def two_capsules() -> mujoco.MjModel:
+    """Two capsules on their own joints from the world: ``a`` turns about z (hinge),
+    ``b`` slides along y; at qpos0 they overlap by 3 cm."""
+    spec = mujoco.MjSpec()
+    wb = spec.worldbody
+    a = wb.add_body(name="a", pos=[0, 0, 0.5])
+    a.add_joint(name="a_h", type=_J.mjJNT_HINGE, axis=[0, 0, 1])
+    a.add_geom(
+        name="a_g", type=_G.mjGEOM_CAPSULE, fromto=[-0.2, 0, 0, 0.2, 0, 0], size=[0.04, 0, 0]
+    )
+    b = wb.add_body(name="b", pos=[0, 0.05, 0.5])
+    b.add_joint(name="b_y", type=_J.mjJNT_SLIDE, axis=[0, 1, 0])
+    b.add_geom(
+        name="b_g", type=_G.mjGEOM_CAPSULE, fromto=[-0.2, 0, 0, 0.2, 0, 0], size=[0.04, 0, 0]
+    )
+    return spec.compile()

@@ -1,0 +1,345 @@
+"""retarget.optimize, terms and constraints: assembly against MuJoCo, solves, gradients.
+
+Independent evidence: ``mj_jac`` Jacobians (the twist-space Hessian must equal the
+explicit ``JᵀWJ``), a dense ``numpy.linalg.solve`` (the banded factorisation),
+``mj_integratePos`` / ``mj_differentiatePos`` (the tangent maps), central finite
+differences of every term's value (its Gauss–Newton gradient), and a problem with a
+closed-form solution.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import mujoco
+import numpy as np
+import pytest
+from _refine_models import biped, standing
+from _retarget_models import hand_built, random_qpos
+
+from act_phys.errors import InputError, SolverError
+from act_phys.rotations import axis_angle_to_quat, quat_to_axis_angle
+from retarget.constraints import ContactSchedule, GeometryPoints, JointLimits
+from retarget.kinematics import PointSet
+from retarget.optimize import (
+    BandedSystem,
+    NormalEquations,
+    PointRowSpec,
+    Problem,
+    SolverOptions,
+    Sweep,
+    Tangent,
+    Term,
+    TreeStructure,
+    jl_inv,
+    jr_inv,
+    solve,
+)
+from retarget.terms import (
+    BlendedPoints,
+    Closeness,
+    OrientationTargets,
+    PointTargets,
+    Smoothness,
+    huber,
+    smoothness_sigma,
+)
+from retarget.windows import blend_weights, window_bounds
+
+RNG = np.random.default_rng(0)
+
+
+def _jac(model, q, body, x):
+    d = mujoco.MjData(model)
+    d.qpos[:] = q
+    mujoco.mj_kinematics(model, d)
+    mujoco.mj_comPos(model, d)
+    jp = np.zeros((3, model.nv))
+    mujoco.mj_jac(model, d, jp, None, x, body)
+    return jp
+
+
+def test_twist_hessian_equals_explicit_jtj_from_mj_jac():
+    m = hand_built()
+    T = 4
+    q = random_qpos(m, T, seed=3, scale=0.7)
+    fr = Sweep(m, threads=1)(q)
+    tree = TreeStructure(m)
+    R = 30
+    frame = RNG.integers(0, T, R)
+    body = RNG.integers(1, m.nbody, (R, 2))
+    body[:6, 1] = -1
+    local = RNG.normal(0, 0.1, (R, 2, 3))
+    coef = RNG.choice([-1.0, 1.0], (R, 2))
+    n = RNG.normal(size=(R, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    spec = PointRowSpec(frame, body, local, coef, n, np.zeros(R))
+    w, r = RNG.uniform(0.5, 2, R), RNG.normal(size=R)
+    ne = NormalEquations(T, tree)
+    ne.add_twist_rows(frame, body, spec.twist_vectors(fr), w, r)
+    H, g = ne.assemble(fr.cdof)
+    Href, gref = np.zeros_like(H), np.zeros_like(g)
+    for k in range(R):
+        row = np.zeros(m.nv)
+        for e in range(2):
+            if body[k, e] < 0:
+                continue
+            x = fr.xpos[frame[k], body[k, e]] + fr.xmat[frame[k], body[k, e]] @ local[k, e]
+            row += coef[k, e] * n[k] @ _jac(m, q[frame[k]], body[k, e], x)
+        Href[frame[k]] += w[k] * np.outer(row, row)
+        gref[frame[k]] += w[k] * r[k] * row
+    assert np.abs(H - Href).max() < 1e-9 * max(1.0, np.abs(Href).max())
+    assert np.abs(g - gref).max() < 1e-9 * max(1.0, np.abs(gref).max())
+    # The dof-space rows the solver adds late agree with the same Jacobians.
+    a = tree.dof_rows(frame, body, spec.twist_vectors(fr), fr.cdof)
+    H2 = np.zeros_like(H)
+    np.add.at(H2, frame, w[:, None, None] * a[:, :, None] * a[:, None, :])
+    assert np.abs(H2 - Href).max() < 1e-9 * max(1.0, np.abs(Href).max())
+
+
+def test_banded_system_matches_dense_solve():
+    T, nv = 9, 7
+    A = np.empty((T, nv, nv))
+    for t in range(T):
+        X = RNG.normal(size=(nv, nv))
+        A[t] = X @ X.T + 6.0 * np.eye(nv)
+    b1, b2 = RNG.uniform(-1, 1, (T, nv)), RNG.uniform(-0.5, 0.5, (T, nv))
+    N = T * nv
+    H = np.zeros((N, N))
+    i = np.arange(nv)
+    for t in range(T):
+        H[t * nv : (t + 1) * nv, t * nv : (t + 1) * nv] = A[t]
+        for off, b in ((1, b1), (2, b2)):
+            if t >= off:
+                H[t * nv + i, (t - off) * nv + i] = b[t]
+                H[(t - off) * nv + i, t * nv + i] = b[t]
+    rhs = RNG.normal(size=(T, nv))
+    x = BandedSystem(A.copy(), b1, b2).solve(rhs)
+    assert np.abs(x - np.linalg.solve(H, rhs.ravel()).reshape(T, nv)).max() < 1e-10
+    assert np.abs(BandedSystem.matvec(A, b1, b2, x) - rhs).max() < 1e-10
+
+
+def test_tangent_maps_match_mujoco():
+    m = hand_built()
+    q = random_qpos(m, 6, seed=1)
+    d = RNG.normal(size=(6, m.nv)) * 0.5
+    tan = Tangent(m)
+    out = tan.integrate(q, d)
+    for t in range(6):
+        ref = q[t].copy()
+        mujoco.mj_integratePos(m, ref, d[t], 1.0)
+        # Quaternions may differ by sign only.
+        assert np.allclose(out[t], ref, atol=1e-12) or np.allclose(
+            np.abs(out[t]), np.abs(ref), atol=1e-12
+        )
+        v = np.zeros(m.nv)
+        mujoco.mj_differentiatePos(m, v, 1.0, q[t], out[t])
+        assert np.abs(tan.difference(q[t : t + 1], out[t : t + 1])[0] - v).max() < 1e-10
+
+
+@pytest.mark.parametrize("fn,sign", [(jr_inv, 1), (jl_inv, -1)])
+def test_so3_jacobian_inverses_by_finite_differences(fn, sign):
+    for phi in (np.array([0.3, -0.2, 0.5]), np.array([1e-6, 0, 2e-6]), np.array([0, 2.5, 0.4])):
+        J = fn(phi)
+        eps = 1e-6
+        num = np.zeros((3, 3))
+        for k in range(3):
+            e = np.zeros(3)
+            e[k] = eps
+            from act_phys.rotations import quat_mul
+
+            qp, qm = axis_angle_to_quat(phi), axis_angle_to_quat(e)
+            if sign > 0:
+                num[:, k] = (quat_to_axis_angle(quat_mul(qp, qm)) - phi) / eps
+            else:
+                num[:, k] = (quat_to_axis_angle(quat_mul(qm, qp)) - phi) / eps
+        assert np.abs(J - num).max() < 1e-5
+
+
+def _fd_check(term: Term, m, q, tol=1e-5):
+    """Gauss–Newton gradient of ``Σ r²`` is half the finite-difference gradient."""
+    tree, sw, tan = TreeStructure(m), Sweep(m, threads=1), Tangent(m)
+    fr = sw(q)
+    ne = NormalEquations(len(q), tree)
+    f0 = term.linearize(fr, ne)
+    _, g = ne.assemble(fr.cdof)
+    assert abs(f0 - term.value(fr)) <= 1e-9 * max(1.0, abs(f0))
+    num = np.zeros_like(g)
+    eps = 1e-6
+    for t in range(len(q)):
+        for j in range(m.nv):
+            dp = np.zeros_like(g)
+            dp[t, j] = eps
+            fp = term.value(sw(tan.integrate(q, dp), jac=False))
+            fm = term.value(sw(tan.integrate(q, -dp), jac=False))
+            num[t, j] = (fp - fm) / (2 * eps)
+    assert np.abs(num - 2 * g).max() <= tol * max(1.0, np.abs(num).max())
+
+
+def test_term_gradients_by_finite_differences():
+    m = hand_built()
+    T = 4
+    q = random_qpos(m, T, seed=2, scale=0.5)
+    K, S = 6, 3
+    bodies = RNG.integers(1, m.nbody, (K, S))
+    bodies[0, 1:] = -1
+    w = RNG.uniform(0.2, 1, (K, S)) * (bodies >= 0)
+    w /= w.sum(1, keepdims=True)
+    pts = BlendedPoints(bodies, RNG.normal(0, 0.1, (K, S, 3)), w)
+    tgt = RNG.normal(0, 0.5, (T, K, 3))
+    vis = RNG.uniform(0, 1, (T, K))
+    _fd_check(PointTargets(pts, tgt, vis, sigma=0.05, huber=None), m, q)
+    _fd_check(PointTargets(pts, tgt, vis, sigma=0.05, huber=2.0), m, q)
+    _fd_check(Closeness(m, random_qpos(m, T, seed=5, scale=0.5), RNG.uniform(0.1, 1, m.nv)), m, q)
+    _fd_check(Smoothness(m, RNG.uniform(0.1, 1, m.nv)), m, q)
+    quats = axis_angle_to_quat(RNG.normal(size=(T, 2, 3)))
+    _fd_check(OrientationTargets([1, 3], quats, sigma=0.2), m, q)
+
+
+def test_huber_majorises():
+    s = np.linspace(0, 10, 101)
+    rho, _ = huber(s, 2.0)
+    s0 = 5.0
+    rho0, w0 = huber(np.array([s0]), 2.0)
+    # w(s0) s² + (ρ(s0) − w(s0) s0²) ≥ ρ(s), with equality at s0.
+    assert np.all(w0 * s**2 + rho0 - w0 * s0**2 >= rho - 1e-12)
+    assert np.allclose(huber(s, None)[0], s**2)
+
+
+def test_smoothness_sigma_is_a_half_gain_low_pass():
+    fps, fc = 30.0, 6.0
+    ss = float(smoothness_sigma(1.0, fps, fc))
+    wc = 2 * np.pi * fc / fps
+    gain = 1.0 / (1.0 + (1.0 / ss) ** 2 * (2 - 2 * np.cos(wc)) ** 2)
+    assert abs(gain - 0.5) < 1e-12
+
+
+def test_keypoints_with_closed_form_solution():
+    """Point targets on a slide joint: the optimum of w_t (x − y)² + c (x − r)² is
+    (w y + c r) / (w + c) per frame; the solver reaches it."""
+    spec = mujoco.MjSpec()
+    b = spec.worldbody.add_body(name="b")
+    b.add_joint(name="x", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[1, 0, 0])
+    b.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.1, 0, 0])
+    m = spec.compile()
+    T = 7
+    y = RNG.normal(size=T)
+    r = RNG.normal(size=T)
+    tgt = np.zeros((T, 1, 3))
+    tgt[:, 0, 0] = y
+    pts = BlendedPoints.from_pointset(PointSet.from_bodies(m, ["b"]))
+    terms = (
+        PointTargets(pts, tgt, np.ones((T, 1)), sigma=1.0, huber=None),
+        Closeness(m, r[:, None], 0.5),
+    )
+    sol = solve(Problem(m, r[:, None], 30.0, terms), options=SolverOptions(max_iterations=3))
+    expect = (y + 4.0 * r) / 5.0
+    assert np.abs(sol.qpos[:, 0] - expect).max() < 1e-9
+    assert sol.status == "converged"
+
+
+def test_objective_decreases_monotonically_without_constraints():
+    m = biped()
+    T = 12
+    q = standing(T)
+    bump = q.copy()
+    bump[:, 7] += 0.3 * np.sin(np.linspace(0, 3, T))  # a hip quaternion component
+    bump[:, 7:11] /= np.linalg.norm(bump[:, 7:11], axis=1, keepdims=True)
+    pts = PointSet.from_bodies(m, ["foot_l", "foot_r", "pelvis"])
+    fr = Sweep(m, threads=1)(q, jac=False)
+    tgt = fr.points(None, pts.bodies, pts.local)
+    terms = (
+        PointTargets(BlendedPoints.from_pointset(pts), tgt, sigma=0.01, huber=None),
+        Closeness(m, bump, 0.2),
+        Smoothness(m, 0.05),
+    )
+    sol = solve(Problem(m, bump, 30.0, terms), options=SolverOptions(max_iterations=6))
+    objs = [h["objective"] for h in sol.history] + [sum(sol.objective.values())]
+    assert all(b <= a * (1 + 1e-12) for a, b in itertools.pairwise(objs))
+    assert objs[-1] < 0.2 * objs[0]
+
+
+def test_acceptance_rule_holds_with_constraints():
+    """Every accepted step lowers the merit at its multipliers, or lowers the
+    infeasibility by 10 % with at most 10 % (+1) more objective."""
+    m = biped()
+    T = 16
+    q = standing(T)
+    q[4:12, 2] -= 0.03
+    geo = GeometryPoints.from_model(m)
+    from retarget.constraints import FloorConstraint
+
+    terms = (Closeness(m, q, 0.05), Smoothness(m, 0.01))
+    sol = solve(Problem(m, q, 30.0, terms, (FloorConstraint(geo, 0.0), JointLimits(m))))
+    assert sol.history
+    for h in sol.history:
+        if h["step"] > 0:
+            ok = h["merit_after"] <= h["merit_before"] or (
+                h["infeasibility_after"] <= 0.9 * h["infeasibility_before"]
+                and h["objective_after"] <= 1.1 * h["objective"] + 1.0
+            )
+            assert ok, h
+
+
+def test_joint_limit_projection_is_exact():
+    m = biped()
+    lim = JointLimits(m)
+    q = standing(5)
+    hip = m.joint("hip_l").qposadr[0]
+    q[:, hip : hip + 4] = axis_angle_to_quat(np.array([[2.0, 0.3, 0.0]] * 5))
+    knee = m.joint("knee_l").qposadr[0]
+    q[:, knee] = -0.4
+    assert lim.max_violation(q) > 0.3
+    p = lim.project(q)
+    assert lim.max_violation(p) <= 1e-12
+    # The ball keeps its axis.
+    phi = quat_to_axis_angle(p[0, hip : hip + 4])
+    assert np.allclose(phi / np.linalg.norm(phi), np.array([2.0, 0.3, 0]) / np.hypot(2.0, 0.3))
+
+
+def test_contact_schedule_detects_a_standing_clip():
+    m = biped()
+    q = standing(20)
+    s = ContactSchedule.detect(m, q, 30.0)
+    assert set(s.names) == {"foot_l", "foot_r"}
+    assert s.pin.any(axis=1).all()  # both feet planted all the time
+    assert np.all(s.snap[s.pin])  # at the floor
+    assert np.allclose(s.anchor[s.pin][:, 2], 0.0)
+
+
+def test_window_bounds_cover_and_overlap():
+    for T in (10, 64, 65, 100, 1000):
+        b = window_bounds(T, 64, 16)
+        assert b[0][0] == 0 and b[-1][1] == T
+        assert all(e - a == min(64, T) for a, e in b)
+        for (_, e0), (a1, _) in itertools.pairwise(b):
+            assert e0 - a1 >= 16
+    w = blend_weights(8)
+    assert np.all(np.diff(w) > 0) and 0 < w[0] < 0.1 and 0.9 < w[-1] < 1
+
+
+def test_bad_input_and_solver_failure():
+    m = biped()
+    with pytest.raises(InputError):
+        Problem(m, np.zeros((3, m.nq + 1)), 30.0)
+    q = standing(3)
+    q[1, 0] = np.nan
+    with pytest.raises(InputError, match="frame 1"):
+        Problem(m, q, 30.0)
+
+    class Broken(Term):
+        name = "broken"
+
+        def slice(self, start, stop):
+            return self
+
+        def value(self, fr):
+            return float("nan")
+
+        def linearize(self, fr, ne):
+            return float("nan")
+
+    with pytest.raises(SolverError) as err:
+        solve(Problem(m, standing(3), 30.0, (Broken(), Closeness(m, standing(3), 0.1))))
+    assert err.value.status == "non_finite"
+    assert "broken" in err.value.residuals

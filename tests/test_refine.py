@@ -1,0 +1,205 @@
+"""retarget.refine on small cases: every constraint holds afterwards, windows stitch,
+clean input stays put, and the CLI writes what it says (never over its input)."""
+
+from __future__ import annotations
+
+import json
+
+import mujoco
+import numpy as np
+import pytest
+from _refine_models import biped, biped_spec, standing, two_capsules
+
+from act_phys.checks import check
+from act_phys.errors import InputError
+from act_phys.tracks import SkinPrior, Tracks
+from retarget.constraints import GeometryPoints, JointLimits
+from retarget.kinematics import PointSet
+from retarget.optimize import Sweep, Tangent
+from retarget.refine import Keypoints, RefineOptions, refine
+
+FPS = 30.0
+QUIET = RefineOptions(reports=False, window=None)
+
+
+def _lowest(m, q):
+    return GeometryPoints.from_model(m).lowest(Sweep(m, threads=1)(q, jac=False)).min()
+
+
+def test_foot_pushed_into_the_floor_comes_out():
+    m = biped()
+    q = standing(24)
+    q[6:18, 2] -= 0.03  # 3 cm into the floor
+    assert _lowest(m, q) < -0.029
+    res = refine(m, q, FPS, options=QUIET)
+    assert _lowest(m, res.qpos) >= -1e-4
+    # The feet stay planted where they were (the input's feet never slid).
+    assert res.violation_after["contact"] < 1e-4
+
+
+def test_sliding_contact_is_planted():
+    m = biped()
+    T = 24
+    q = standing(T)
+    q[:, 0] += 0.004 * np.arange(T)  # the whole body slides 4 mm/frame
+    before = check(m, q, FPS)
+    assert before.summary["foot_skating_mm"] > 3.5
+    res = refine(m, q, FPS, options=QUIET)
+    c = check(m, res.qpos, FPS).families["contact"]
+    slide_mm = c.series["slide_speed"] / FPS * 1000.0
+    assert c.series["in_contact"][2:-2].all()
+    assert slide_mm[c.series["in_contact"]].max() < 1.0
+
+
+def test_hinge_past_its_limit_ends_inside_it():
+    m = biped()
+    q = standing(24)
+    knee = m.joint("knee_l").qposadr[0]
+    q[6:18, knee] = -0.3  # range [0, 2]: 0.3 rad past the lower bound
+    res = refine(m, q, FPS, options=QUIET)
+    assert res.qpos[:, knee].min() >= -1e-6
+    assert JointLimits(m).max_violation(res.qpos) <= 1e-6
+    assert check(m, res.qpos, FPS).summary["joint_limit_max_deg"] <= np.degrees(1e-6)
+
+
+def test_overlapping_capsules_are_separated():
+    m = two_capsules()
+    q = np.tile(m.qpos0, (6, 1))
+    d = mujoco.MjData(m)
+
+    def dist(qq):
+        out = []
+        for x in qq:
+            d.qpos[:] = x
+            mujoco.mj_kinematics(m, d)
+            out.append(mujoco.mj_geomDistance(m, d, 0, 1, 1.0, None))
+        return np.array(out)
+
+    assert dist(q).max() < -0.029
+    res = refine(
+        m,
+        q,
+        FPS,
+        contacts=False,
+        options=RefineOptions(reports=False, window=None, floor_constraint=False),
+    )
+    assert dist(res.qpos).min() >= 0.0
+    assert res.violation_after["self_collision"] <= 1e-6
+
+
+def _tracks_on(m, q, rng, n=40):
+    """Exact one-joint tracks on random bodies (skin joint j = body j + 1)."""
+    bodies = rng.integers(1, m.nbody, n)
+    anchors = rng.normal(0, 0.05, (n, 1, 3))
+    skin = SkinPrior((bodies - 1)[:, None], np.ones((n, 1)), m.nbody - 1, anchors)
+    fr = Sweep(m, threads=1)(q, jac=False)
+    x = fr.points(None, bodies, anchors[:, 0])
+    return Tracks(x, fps=FPS), skin
+
+
+def test_clean_motion_with_its_tracks_is_left_alone():
+    m = biped()
+    T = 30
+    q = standing(T)
+    # A gentle squat: knees and hips flex, the root follows so the feet stay planted.
+    tracks, skin = _tracks_on(m, q, np.random.default_rng(1))
+    res = refine(m, q, FPS, tracks=tracks, skin=skin, options=QUIET)
+    ids = np.arange(1, m.nbody)
+    moved = np.linalg.norm(
+        Sweep(m)(res.qpos, jac=False).xpos[:, ids] - Sweep(m)(q, jac=False).xpos[:, ids], axis=-1
+    )
+    assert moved.max() < 1e-3
+    assert res.objective_after["tracks"] <= res.objective_before["tracks"] + 1e-6
+
+
+def test_windows_agree_with_one_window():
+    m = biped()
+    T = 40
+    q = standing(T)
+    q[:, 2] -= 0.02 * np.sin(np.linspace(0, np.pi, T))  # sinks in and out
+    knee = m.joint("knee_r").qposadr[0]
+    q[:, knee] += 0.2 * np.sin(np.linspace(0, 2 * np.pi, T))
+    one = refine(m, q, FPS, options=QUIET)
+    win = refine(m, q, FPS, options=RefineOptions(reports=False, window=16, overlap=6))
+    assert win.solver["windows"] >= 3
+    diff = np.abs(Tangent(m).difference(one.qpos, win.qpos))
+    assert diff.max() < 2e-3  # rad or m
+    assert _lowest(m, win.qpos) >= -1e-4
+    # No seam: the jerk at the window joins is no larger than elsewhere.
+    v = np.diff(win.qpos[:, 7:], axis=0)
+    jerk = np.abs(np.diff(v, n=2, axis=0)).max(axis=1)
+    assert (
+        jerk.max()
+        <= 1.5 * np.abs(np.diff(np.diff(one.qpos[:, 7:], axis=0), n=2, axis=0)).max() + 1e-4
+    )
+
+
+def test_keypoint_targets_are_followed():
+    m = biped()
+    T = 20
+    q = standing(T)
+    pts = PointSet.from_bodies(m, ["pelvis"])
+    fr = Sweep(m)(q, jac=False)
+    tgt = fr.points(None, pts.bodies, pts.local).copy()
+    tgt[:, 0, 0] += 0.03  # pelvis 3 cm forward, feet planted
+    res = refine(m, q, FPS, keypoints=Keypoints(pts, tgt, sigma=0.002), options=QUIET)
+    got = Sweep(m)(res.qpos, jac=False).xpos[:, pts.bodies[0]]
+    assert np.abs(got[:, 0] - tgt[:, 0, 0]).max() < 0.005
+    assert res.violation_after["contact"] < 1e-4
+
+
+def test_refine_reports_and_errors():
+    m = biped()
+    q = standing(12)
+    q[3:9, 2] -= 0.02
+    res = refine(m, q, FPS, options=RefineOptions(window=None))
+    assert res.report_before.summary["penetration_max_mm"] > 19
+    assert res.report_after.summary["penetration_max_mm"] < 0.1
+    d = res.to_dict()
+    json.dumps(d)
+    assert d["objective_after"]["closeness"] >= 0
+    with pytest.raises(InputError):
+        refine(m, q[:, :-1], FPS)
+    with pytest.raises(InputError, match="skin"):
+        refine(m, q, FPS, tracks=Tracks(np.zeros((12, 2, 3))))
+    with pytest.raises(InputError, match="anchors"):
+        RefineOptions(anchors="mid")
+
+
+def test_cli_refines_a_qpos_file_and_never_overwrites(tmp_path):
+    from act_phys.cli import main
+
+    xml = tmp_path / "biped.xml"
+    xml.write_text(biped_spec().to_xml())
+    q = standing(16)
+    q[4:12, 2] -= 0.03
+    src = tmp_path / "in.npz"
+    np.savez(src, qpos=q, fps=FPS)
+    before = src.read_bytes()
+    out, rep = tmp_path / "out.npz", tmp_path / "rep.json"
+    code = main(
+        [
+            "refine",
+            str(src),
+            "--model",
+            str(xml),
+            "-o",
+            str(out),
+            "--json",
+            str(rep),
+            "--window",
+            "0",
+            "--quiet",
+        ]
+    )
+    assert code == 0
+    assert src.read_bytes() == before
+    with np.load(out) as z:
+        assert z["qpos"].shape == q.shape and float(z["fps"]) == FPS
+        assert _lowest(biped(), z["qpos"]) >= -1e-4
+    doc = json.loads(rep.read_text())
+    assert (
+        doc["report_after"]["penetration_max_mm"] < 0.1 < doc["report_before"]["penetration_max_mm"]
+    )
+    assert main(["refine", str(src), "--model", str(xml), "-o", str(src)]) == 2
+    assert src.read_bytes() == before
