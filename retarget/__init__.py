@@ -53,3 +53,53 @@ __all__ += [
     "save_mapping",
     "to_robot",
 ]
+
+# Trajectory optimisation and refine (issue 5).
+from retarget.constraints import (  # noqa: E402
+    ContactConstraint,
+    ContactOptions,
+    ContactSchedule,
+    FloorConstraint,
+    GeometryPoints,
+    JointLimits,
+    SelfCollision,
+    VelocityLimits,
+)
+from retarget.optimize import Problem, Solution, SolverOptions, solve  # noqa: E402
+from retarget.refine import Keypoints, RefineOptions, RefineResult, build_problem, refine  # noqa: E402
+from retarget.terms import (  # noqa: E402
+    BlendedPoints,
+    Closeness,
+    OrientationTargets,
+    PointTargets,
+    Smoothness,
+    dof_levers,
+)
+from retarget.windows import solve_windows  # noqa: E402
+
+__all__ += [
+    "BlendedPoints",
+    "Closeness",
+    "ContactConstraint",
+    "ContactOptions",
+    "ContactSchedule",
+    "FloorConstraint",
+    "GeometryPoints",
+    "JointLimits",
+    "Keypoints",
+    "OrientationTargets",
+    "PointTargets",
+    "Problem",
+    "RefineOptions",
+    "RefineResult",
+    "SelfCollision",
+    "Smoothness",
+    "Solution",
+    "SolverOptions",
+    "VelocityLimits",
+    "build_problem",
+    "dof_levers",
+    "refine",
+    "solve",
+    "solve_windows",
+]
