@@ -13,7 +13,7 @@ Methods
     frame on the scaled keypoint targets, the robot's joint limits exact (what GMR does,
     with our map). ``IK + contacts``: the same IK on act-phys's contact-processed targets
     (foot locks from the source's contacts, feet stood on the floor and flat while both
-    their points are down). ``act-phys``: those targets solved by the trajectory
+    their points are down, swing clearance). ``act-phys``: those targets solved by the trajectory
     optimiser (contacts, floor, joint limits, velocity limits, self-collision,
     smoothness) — ``to_robot``'s default.
 Measures
@@ -56,7 +56,9 @@ DATA = ROOT / "examples" / "data"
 ROBOTS = ROOT / "examples" / "robots"
 
 METHODS = {
-    "per-frame IK": RetargetOptions(solver="ik", foot_lock=False, flat_foot_weight=0.0),
+    "per-frame IK": RetargetOptions(
+        solver="ik", foot_lock=False, flat_foot_weight=0.0, swing_clearance_rel=0.0
+    ),
     "IK + contacts": RetargetOptions(solver="ik"),
     "act-phys": RetargetOptions(),
 }

@@ -88,6 +88,12 @@ def test_drift_split() -> None:
     xy = np.concatenate([np.zeros((5, 2)), np.full((5, 2), [0.5, 0.0])])
     assert _drift_split(xy, radius=0.1) == [(0, 5), (5, 10)]
     assert _drift_split(xy, radius=1.0) == [(0, 10)]
+    # A foot turning on the spot (a pivot) is split by its heading: 10 degrees a frame
+    # with at most 30 degrees per piece.
+    still = np.zeros((10, 2))
+    heading = np.radians(10.0 * np.arange(10))
+    assert _drift_split(still, 1.0, heading, np.radians(30.0)) == [(0, 4), (4, 8), (8, 10)]
+    assert _drift_split(still, 1.0, heading) == [(0, 10)]
 
 
 # --------------------------------------------------------------------------- CMU → G1
