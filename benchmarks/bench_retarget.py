@@ -28,6 +28,27 @@ Measures
     proposal, ~0.1 s, excluded). Simulation: ``retarget.simulate`` (PD + inverse dynamics,
     the root unactuated, no residual force) on the robot with a floor: fell or not (and
     when) and the mean joint and body-position tracking errors.
+
+Measured (AMD EPYC, 2 cores shared with other jobs, load ≈ 2; ``--repeat 3``; the
+optimiser's modules as they stood in the tree at the time):
+
+| CMU 01_01 → G1 (688 frames) | per-frame IK | IK + contacts | act-phys | GMR |
+|---|---|---|---|---|
+| keypoint error, mm | 13.0 | 15.2 | 17.3 | - |
+| skating, mm/frame | 4.42 | 3.52 | 3.09 | - |
+| penetration max, mm | 18.3 | 26.1 | 2.9 | 0 |
+| joint-limit frames | 0 | 0 | 0 | 0 |
+| self-collision frames (> 1 mm) | 200 (88 mm) | 196 (88 mm) | 0 (0.1 mm) | 267 (94 mm) |
+| no foot within 2 cm (the clip jumps) | 99 | 95 | 104 | 683 |
+| lowest point median / max, mm | -4 / 164 | -2 / 164 | 0 / 152 | 64 / 277 |
+| jerk, rad/s³ | 609 | 678 | 247 | 759 |
+| frames/s | 550 | 574 | 95 | 20.6 |
+| simulation (PD + ID, no residual) | fell 0.9 s | fell 0.9 s | fell 2.0 s | - |
+
+fox Walk ×4 → Go1 (120 frames): skating 12.2 / 2.44 / 1.74 mm/frame, jerk 513 / 484 /
+416, penetration 6.8 / 7.0 / 0.0 mm, 0 limit and self-collision frames, act-phys 248
+frames/s; all three fall in simulation (1.1–1.4 s). horse Walk ×4 → Go1: skating
+10.2 / 2.4 / 2.6, jerk 426 / 625 / 371, penetration 5.4 / 5.3 / 0.0, 270 frames/s.
 """
 
 from __future__ import annotations
