@@ -50,7 +50,7 @@ import mujoco
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _machine import machine  # noqa: E402
+from _machine import machine
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "examples" / "data"
@@ -197,7 +197,9 @@ class Clip:
         if self.asset is not None:
             from act_phys.synthetic_tracks import synthesize_tracks
 
-            clean = synthesize_tracks(self.asset, motion, n=256, noise_mm=0.0, seed=1)
+            clean = synthesize_tracks(
+                self.asset, motion, n=256, noise_mm=0.0, seed=1, occlusion=False
+            )
             ctracks, cskin = clean.tracks, clean.skin_prior
         else:
             ctracks, cskin = cmu_tracks(motion, self.jm, self.model, rng, noise=0.0, distractors=0)
@@ -214,7 +216,9 @@ class Clip:
         self.qpos = res.qpos
         motion = self.jm.to_motion(self.qpos, self.fps)
         if self.asset is not None:
-            syn = synthesize_tracks(self.asset, motion, n=256, noise_mm=5.0, distractors=10, seed=2)
+            syn = synthesize_tracks(
+                self.asset, motion, n=256, noise_mm=5.0, distractors=10, seed=2, occlusion_stride=2
+            )
             self.tracks, self.skin, self.distractor = syn.tracks, syn.skin_prior, syn.is_distractor
         else:
             self.tracks, self.skin = cmu_tracks(motion, self.jm, self.model, rng)
@@ -229,14 +233,19 @@ class Clip:
         ids = self.jm.body_ids(self.model)
         return Sweep(self.model, threads=1)(q, jac=False).xpos[:, ids]
 
-    def metrics(self, q):
+    def metrics(self, q, frames=None):
         from act_phys.checks import check
 
         r = check(
             self.model, q, self.fps, tracks=self.eval_tracks, skin=self.skin, joint_map=self.jm
         )
         s = r.summary
+        c = r.families["contact"]
+        ic = c.series["in_contact"]
+        slide = c.series["slide_speed"] / self.fps * 1000.0
+        sel = ic & (frames[:, None] if frames is not None and frames.any() else True)
         return {
+            "skate_art": float(slide[sel].mean()) if sel.any() else 0.0,
             "skate": s.get("foot_skating_mm") or 0.0,
             "pen": s.get("penetration_max_mm") or 0.0,
             "float": s.get("floating_mm") or 0.0,
@@ -274,7 +283,7 @@ def corrupt(clip, artifact, seed=0):
     ).qpos
 
 
-COLS = ("skate", "pen", "float", "selfpen", "limit", "track", "mpjpe", "jerk")
+COLS = ("skate", "skate_art", "pen", "float", "selfpen", "limit", "track", "mpjpe", "jerk")
 
 
 def fmt(d):
@@ -292,16 +301,18 @@ def quality(clips, artifacts, frames):
     for name in clips:
         clip = Clip(name, frames, rng)
         gt = clip.metrics(clip.qpos)
+        gt_frames = {}
         print(
             f"{name:8s} {'-':10s} {'gt':8s} {fmt(gt)}   prep {clip.setup:.0f} s, "
             f"cleaning moved joints {clip.prep * 1000:.1f} mm, excluded pairs {clip.excluded}"
         )
         for art in artifacts:
             try:
-                qc = corrupt(clip, art)
+                qc, frames = corrupt(clip, art)
             except Exception as exc:  # an artifact a clip cannot take (no limited joint...)
                 print(f"{name:8s} {art:10s} skipped: {exc}")
                 continue
+            gt_frames[art] = clip.metrics(clip.qpos, frames)
             t0 = time.perf_counter()
             res = refine(
                 clip.model,
@@ -314,18 +325,20 @@ def quality(clips, artifacts, frames):
             )
             t_ref = time.perf_counter() - t0
             q_ik, t_ik = ik_baseline(clip, qc)
-            b, a, k = clip.metrics(qc), clip.metrics(res.qpos), clip.metrics(q_ik)
+            b, a, k = (clip.metrics(x, frames) for x in (qc, res.qpos, q_ik))
             print(f"{name:8s} {art:10s} {'input':8s} {fmt(b)}")
             print(f"{'':8s} {'':10s} {'refined':8s} {fmt(a)}   {t_ref:6.1f}")
             print(f"{'':8s} {'':10s} {'ik':8s} {fmt(k)}   {t_ik:6.1f}")
-            goals.append((name, art, gt, b, a))
+            goals.append((name, art, gt_frames[art], b, a))
         sys.stdout.flush()
     print()
     print("goals (issue 5), per clip and artifact where the artifact is present:")
     for name, art, gt, b, a in goals:
         checks = []
         if art == "skate":
-            checks.append(("skating -90%", a["skate"] <= 0.1 * b["skate"]))
+            # Skating the artifact added, on its frames: the clean clip's own is the floor.
+            gain = b["skate_art"] - gt["skate_art"]
+            checks.append(("skating -90%", a["skate_art"] - gt["skate_art"] <= 0.1 * gain))
         if art == "penetrate":
             checks.append(("penetration -95%", a["pen"] <= 0.05 * b["pen"]))
         if art == "selfpen":
@@ -346,7 +359,8 @@ def speed():
     rng = np.random.default_rng(0)
     base = Clip("fox", 1000, rng)
     print(
-        f"{'frames':>7s} {'setup s':>8s} {'solve s':>8s} {'frames/s':>9s} {'ms/frame':>9s} {'iters':>6s} {'factor.':>8s}"
+        f"{'frames':>7s} {'setup s':>8s} {'solve s':>8s} {'frames/s':>9s} {'ms/frame':>9s} "
+        f"{'iters':>6s} {'factor.':>8s}"
     )
     per = {}
     for T in (200, 1000):
@@ -372,7 +386,8 @@ def speed():
         per[T] = s["solve_s"] / T
         print(
             f"{T:7d} {s['setup_s']:8.2f} {s['solve_s']:8.2f} {T / s['solve_s']:9.1f} "
-            f"{1000 * s['solve_s'] / T:9.2f} {s['iterations']:6d} {int(s['factorizations']):8d}   (total {total:.1f} s)"
+            f"{1000 * s['solve_s'] / T:9.2f} {s['iterations']:6d} {int(s['factorizations']):8d}"
+            f"   (total {total:.1f} s)"
         )
     print(f"per-frame cost 1000 vs 200 frames: {per[1000] / per[200]:.2f}x")
 
@@ -380,7 +395,7 @@ def speed():
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--clips", default="fox,horse,spider,bird,snake,cmu")
-    ap.add_argument("--artifacts", default="skate,penetrate,float,limit,selfpen,jitter")
+    ap.add_argument("--artifacts", default="clean,skate,penetrate,float,limit,selfpen,jitter")
     ap.add_argument("--frames", type=int, default=90, help="frames of each looped asset clip")
     ap.add_argument("--no-speed", action="store_true")
     ap.add_argument("--no-quality", action="store_true")

@@ -791,6 +791,9 @@ class Constraint(abc.ABC):
     #: :meth:`project` makes every iterate feasible: rows the step would violate do not
     #: join the working set mid-iteration (the projection takes care of them).
     projected: bool = False
+    #: Inequality rows within this many tolerance units of their bound join the working
+    #: set at the linearisation (None: ``SolverOptions.activation``).
+    activation: float | None = None
 
     @abc.abstractmethod
     def slice(self, start: int, stop: int) -> Constraint:
@@ -1109,7 +1112,8 @@ class _Solver:
             if con.equality:
                 work = np.ones(len(rows), bool)
             else:
-                work = (c < self.o.activation) | (lam > 0)
+                act = self.o.activation if con.activation is None else con.activation
+                work = (c < act) | (lam > 0)
             groups.append(_Group(con, rows, lam, work))
         self.timing["linearize"] += time.perf_counter() - t0
         return ne, f, groups
@@ -1294,6 +1298,8 @@ class _Solver:
                     self._add_rows_outer(M, grp, new, free, mu)
                     grp.work |= new
                     added = True
+                    key = f"expanded_{grp.con.name}"
+                    self.counts[key] = self.counts.get(key, 0) + int(new.sum())
             if added:
                 expansions += 1
                 _fixed_mask_system(M, B1, B2, np.zeros_like(g0), fixed)
