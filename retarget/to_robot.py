@@ -12,27 +12,34 @@ Pipeline
    is given the root velocity that makes its stance feet stand still — the median
    horizontal velocity of the feet while they are down, reversed. Reported in
    ``info["in_place"]``.
-3. **Contacts from the source**, per mapped foot point: a point is down when it is
+3. **Contacts from the source**, per mapped foot point: a point is down while it is
    within ``contact_height_rel`` × source scale of its own lowest level (5th
-   percentile) and slower than ``contact_speed_rel`` × scale per second; gaps and blips
-   shorter than ``min_phase`` seconds are closed or dropped. A foot is in contact when
-   any of its points is.
+   percentile); phase ends where it still moves faster than ``contact_speed_rel`` ×
+   scale per second are trimmed; gaps and blips shorter than ``min_phase`` seconds are
+   closed or dropped (:func:`source_contacts`). A foot is in contact when any of its
+   points is.
 4. **Targets**: :func:`retarget.scale.compose_targets` (alignment, leg-first uniform
    scale, per-limb factors), lifted by one constant so that, in contact frames, foot
    points sit at the height they have when the robot stands (their height above the
    foot's sole at the reference pose). With ``foot_lock``, every contact phase of a
    foot point pins its target: horizontally at the phase's median, vertically at that
-   standing height — the source's contacts become the robot's, without skating.
+   standing height — the source's contacts become the robot's, without skating. A
+   phase whose point drifts or whose foot turns too far (a pivot) is split into pieces
+   with their own anchors; targets blend out of and into each pinned phase over
+   ``lock_blend`` seconds; between two contact phases a foot rises at least along a
+   sine arch of ``swing_clearance_rel`` × leg; a foot whose points are all down is
+   held flat (its orientation target the reference pose's, turned to the source's
+   heading).
    Orientation weights become pairs of virtual points ``±a`` along each body axis
    (``a`` = the robot's leg length): their errors sum to ``4a²·(1 − cos θ)`` ≈ ``2a²θ²``
    per pair set, so the weight ``w/(4a²)`` per virtual point costs ``w θ²``, and the
    pairs cancel each other's pull on the body's position up to ``1.5 w/a²``.
 5. **Solve**: per-frame damped least squares IK (:func:`retarget.ik.solve_ik`, the
    robot's joint limits exact) initialises; then, with ``solver="optimize"`` (default
-   when :mod:`retarget.optimize` is installed), the trajectory optimiser refines the whole
-   clip: keypoint targets, foot contacts (no sliding, soles on the floor), floor, joint
-   limits, velocity limits, self-collision on the robot's collision geoms, smoothness.
-   ``solver="ik"`` stops after the IK (the per-frame baseline).
+   when :mod:`retarget.refine` is installed), the trajectory optimiser refines the whole
+   clip (:func:`refine_robot`): keypoint targets, the source's contact schedule (planted
+   points, soles on the floor), floor, joint limits, velocity limits, self-collision on
+   the robot's collision geoms, smoothness. ``solver="ik"`` stops after the IK.
 6. **Report**: per-frame keypoint errors; frames whose worst error exceeds
    ``unreachable_rel`` × the robot's leg length are listed as unreachable (never an
    exception).
