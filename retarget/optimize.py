@@ -32,23 +32,30 @@ Banded normal equations
     nv × nv inverse and two products per frame), then solves any right-hand side in
     O(T · nv²). The factorisation is reused by the inner multiplier iterations.
 
-Constraints: augmented Lagrangian with a primal working set
-    Each Gauss–Newton iteration solves the quadratic model of the objective plus the
-    shifted penalty ``μ (ĉ − λ/μ)²`` of the working-set rows (equalities, and the
-    inequalities violated or within ``activation`` of their bound, or with a positive
-    multiplier), ``ĉ = c / scale`` in tolerance units; with the factorisation fixed,
-    a few multiplier updates ``λ ← λ − μ ĉ(δ)`` solve that equality-constrained QP
-    to ``inner_tol``. Inequalities the step would violate join the working set and
-    the QP is solved again once; working-set inequalities whose multiplier turns
-    negative leave it at the next iteration. Joint limits are also enforced exactly
-    by projection after every step (:meth:`Constraint.project`).
+Constraints: augmented Lagrangian with a growing working set
+    Rows are in tolerance units ``ĉ = c / scale``. The working set is the equalities
+    plus the inequalities violated or within ``activation`` of their bound (or with a
+    positive multiplier). Each Gauss–Newton iteration minimises the quadratic model of
+    the objective plus the AL terms ``μ (ĉ − λ/μ)²`` (equalities) and
+    ``μ max(0, λ/μ − ĉ)²`` (inequalities) of the working-set rows by majorise–minimise
+    steps ``δ ← δ − M⁻¹ ∇/2`` with ``M = H₀ + μ Σ_ws â âᵀ`` (one factorisation, which
+    bounds the AL Hessian, so every step lowers the model), each followed by the
+    multiplier update ``λ ← λ − μ ĉ(δ)`` (clipped at 0 for inequalities), until the
+    working set's violation is below ``inner_tol``. Rows the step violates by more than
+    ``expand_tol`` join the working set (rank-one updates of M and one more
+    factorisation, at most ``max_expansions`` times); others wait for the next
+    linearisation. Joint limits are also enforced exactly by projection after every
+    step (:meth:`Constraint.project`); they join mid-iteration only for gross
+    violations. Multipliers restart at 0 at every linearisation (``warm_multipliers``).
 
 Step acceptance
-    The merit is the objective plus every candidate row's shifted penalty at the
-    current multipliers. A step is accepted if it lowers the merit (backtracking
-    halves it up to ``max_backtracks`` times); otherwise the solve stops with status
-    ``"stalled"``. So, at the multipliers of an iteration, the merit of the accepted
-    iterate never exceeds that of the previous one (``Solution.history`` records both).
+    The merit is the objective plus every candidate row's AL term at the iteration's
+    multipliers. The step (scaled down to ``max_step``) is accepted when it lowers the
+    merit, or — a filter, since far from feasibility the merit is ruled by multipliers
+    still being found — when it lowers the infeasibility (Σ of squared violations) by
+    10 % while raising the objective by at most 10 % (+1); backtracking halves it up to
+    ``max_backtracks`` times, after which the solve stops as ``"stalled"``.
+    ``Solution.history`` records both quantities before and after every step.
 
 Failure (non-finite values, a Hessian that stays indefinite after damping) raises
 :class:`act_phys.errors.SolverError` with the status and the last iterate's residuals.

@@ -18,15 +18,24 @@ checks (:func:`act_phys.check`) before and after.
 Defaults (:class:`RefineOptions`), relative to the character's scale ``s`` (the
 model's ``act_phys_scale``, about a leg length):
 
-- tracks: σ = 0.01 s (1 cm on a 1 m character: a tracker's noise), Huber at 2σ,
-  per-track Geman–McClure rejection at 3σ of the median residual (distractors);
+- tracks: σ = 0.01 s (1 cm on a 1 m character: a tracker's noise), Huber at 2σ per
+  observation, per-track Geman–McClure weights at 3σ of a track's 25th-percentile
+  residual over the clip (distractors follow no joint and lose their influence; an
+  artifact over up to three quarters of the frames does not);
 - closeness: 0.05 s position-equivalent per dof (a joint's rotation scale is that over
-  its lever, :func:`retarget.terms.dof_levers`), weak next to the tracks (each body
-  carries several tracks at 0.01 s) but the only pull where there are none;
-- smoothness: the second-order low pass of the closeness term at 6 Hz (human and
-  animal gait content is below 5 Hz; capture jitter is above), see
-  :func:`retarget.terms.smoothness_sigma`;
-- constraint tolerance unit 1e-3 s (1 mm) and 1e-3 rad.
+  its lever, :func:`retarget.terms.dof_levers`, at most 0.05 rad so that small distal
+  bodies are not spun to satisfy a constraint), to the input projected onto the joint
+  ranges; weak next to the tracks (each body carries several at 0.01 s) but the only
+  pull where there are none;
+- smoothness: a second-order low pass at 6 Hz of each dof relative to its data weight
+  (the diagonal of the tracks' and closeness' Gauss–Newton Hessian,
+  :func:`data_weight`): gait content is below 5 Hz, capture jitter and track noise
+  above; 4 Hz fought the contact phases' onsets in the benchmark;
+- contacts detected on the input (:meth:`ContactSchedule.detect`), planted points
+  moved by their limb's tracks (:func:`anchors_from_tracks`);
+- constraint tolerance unit 1e-3 s (1 mm) and 1e-3 rad; self-collision pairs detected
+  within max(0.01 s, 5 mm) and held 0.5 mm apart;
+- windows of 64 frames overlapping by 16 (:mod:`retarget.windows`).
 """
 
 from __future__ import annotations
