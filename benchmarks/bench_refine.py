@@ -24,14 +24,17 @@ Tracks
 
 Artifacts (act_phys.corrupt.inject, middle half of the clip unless the artifact chooses):
     skate 0.05 s, penetrate 0.03 s, float 0.05 s, limit 0.3 rad, selfpen 0.02 s,
-    jitter 0.05 rad (s: the character's scale).
+    jitter 0.05 rad (s: the character's scale); "clean" refines the ground truth itself
+    (with its noisy tracks): the noise floor of the method.
 
 For every clip and artifact the table gives, for the corrupted input, the refined
-motion and the per-frame IK baseline (retarget.ik.solve_ik to the tracks, each track
+motion and the per-frame IK baseline (retarget.ik.solve_ik to the surface tracks, each
 on its dominant joint's anchor, warm-started from the corrupted motion): foot skating
-(mm/frame), max penetration (mm), floating (mm), max self-penetration (mm), max
-joint-limit excess (deg), track error (mm), MPJPE to ground truth (mm), jerk
-(rad/s³). Goals (issue 5): skating −90 %, penetration −95 %, joint-limit excess 0
+(mm/frame, all in-contact frames; ``skate_art`` on the artifact's frames), max
+penetration (mm), floating (mm), max self-penetration (mm), max joint-limit excess
+(deg), track error (mm, surface tracks), MPJPE to ground truth (mm, body origins), jerk
+(rad/s³). Skating's goal is on the artifact's frames, relative to the ground truth's
+own skating there. Goals (issue 5): skating −90 %, penetration −95 %, joint-limit excess 0
 (1e-6 rad), self-penetration −90 %, track error ≤ 1.1 × ground truth's own, MPJPE below
 the corrupted input's.
 
@@ -259,7 +262,8 @@ class Clip:
 
 
 def ik_baseline(clip, q_init):
-    """Per-frame IK to the tracks (each on its dominant joint's anchor)."""
+    """Per-frame IK to the surface tracks (each on its dominant joint's anchor). It has
+    no outlier rejection, so it is spared the distractors (ground-truth knowledge)."""
     from retarget.ik import solve_ik
     from retarget.kinematics import PointSet
 
@@ -268,19 +272,24 @@ def ik_baseline(clip, q_init):
     j = skin.joints[np.arange(skin.num_tracks), s]
     body = clip.jm.body_ids(clip.model)[j]
     pts = PointSet(body, skin.anchors[np.arange(skin.num_tracks), s])
-    tgt = np.where(tr.observed()[..., None], tr.positions, np.nan)
+    seen = tr.observed() & ~clip.distractor[None, :]
+    tgt = np.where(seen[..., None], tr.positions, np.nan)
     res = solve_ik(clip.model, tgt, pts, qpos_init=q_init, posture_weight=1e-4, iters=20)
     return res.qpos, res.seconds
 
 
 def corrupt(clip, artifact, seed=0):
+    """(corrupted qpos, (T,) frames the artifact affects) of one artifact on the clip."""
     from act_phys.corrupt import inject
 
+    if artifact == "clean":
+        return clip.qpos.copy(), np.zeros(len(clip.qpos), bool)
     kind, v = MAGNITUDE[artifact]
     mag = v * clip.scale if kind == "rel" else v
-    return inject(
+    inj = inject(
         clip.model, clip.qpos, clip.fps, artifact, magnitude=mag, seed=seed, joint_map=clip.jm
-    ).qpos
+    )
+    return inj.qpos, np.asarray(inj.labels.mask, bool).reshape(len(clip.qpos), -1).any(axis=1)
 
 
 COLS = ("skate", "skate_art", "pen", "float", "selfpen", "limit", "track", "mpjpe", "jerk")
@@ -345,7 +354,8 @@ def quality(clips, artifacts, frames):
             checks.append(("self-penetration -90%", a["selfpen"] <= 0.1 * b["selfpen"]))
         checks.append(("joint limits 0", a["limit"] <= np.degrees(1e-6)))
         checks.append(("track <= 1.1 gt", a["track"] <= 1.1 * gt["track"]))
-        checks.append(("mpjpe < input", a["mpjpe"] < b["mpjpe"]))
+        if art != "clean":
+            checks.append(("mpjpe < input", a["mpjpe"] < b["mpjpe"]))
         print(
             f"  {name:8s} {art:10s} "
             + ", ".join(f"{n}: {'ok' if ok else 'MISSED'}" for n, ok in checks)
