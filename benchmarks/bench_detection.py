@@ -32,12 +32,19 @@ neither way. Recall = detected ∩ P / P; precision = detected ∩ P / (detected
 care). Detected frames per family:
 
 - skate: ``contact.skating`` of the dragged body (in contact and sliding faster than
-  the skate speed); magnitude: the check's slide per frame summed over the labelled
-  frames vs the injected drag (the sum of the labels' series).
+  the skate speed); magnitude: the check's slide velocity (``contact.slide_velocity``)
+  integrated over the labelled frames — how far the contact point slid — vs the
+  injected drag (the sum of the labels' series); ``err*`` integrates the difference of
+  the check's slide velocities (corrupted − clean), setting aside a stance foot that
+  already drifts in the clean clip (by construction of the drag, which translates the
+  foot's clean pose, this equals the drag up to the IK's tolerance).
 - penetrate: ``ground.penetration > penetration_tolerance``; magnitude: mean depth over
   P vs the labels' mean depth over P.
 - float: ``ground.floating > 0``; P = labelled frames with the gap above the contact
-  height; magnitude: mean gap over P.
+  height; magnitude: mean gap over P. A clean flight frame (unsupported in the clean
+  clip) that ends up in one unsupported run with the lifted stance, or next to a
+  labelled frame, is don't-care: a 1-3 frame trot flight that runs straight into a
+  hover cannot be told from the hover by its vertical dynamics.
 - limit: ``joint_limits.excess_deg`` of the pushed joint > the tolerance; magnitude:
   mean excess over P.
 - selfpen: ``self_penetration.depth > tolerance`` (the deepest pair of the frame);
@@ -62,7 +69,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import machine
@@ -131,6 +137,12 @@ def prepare(asset_name: str, clip_name: str) -> Clip:
     floor = float(raw.floor["height_m"])
     q[:, adr + 2] -= floor
     notes.append(f"floor {floor * 1000:+.1f} mm")
+    # What the checks say about the clip as shipped: an in-place cycle's stance feet
+    # slide back under the body, and that is skating.
+    notes.append(
+        f"raw: skating ratio {raw['foot_skating_ratio']:.2f}, "
+        f"{raw['foot_skating_mm']:.1f} mm/contact frame"
+    )
     # A cycle: the last pose within 1.5 median frame steps of the first. The glTF clips
     # are sampled from the first key time, so the last frame lies within a frame of the
     # period: it repeats the first pose (drop it) when it is nearer than half a step.
@@ -155,13 +167,14 @@ def prepare(asset_name: str, clip_name: str) -> Clip:
             "skate_speed", scale
         ):
             # Per frame, the velocity that stills the median in-contact foot (frames
-            # without contact take the clip's median), smoothed over 0.1 s (cyclically
-            # for a cycle) so the root path adds no jitter of its own, integrated.
+            # without contact take the clip's median), integrated. Smoothing it (a
+            # 0.1 s Gaussian was tried) leaves the stance feet sliding more: fewer
+            # stance phases to drag, more clean skating; the 7-frame jitter filter is
+            # not disturbed by the unsmoothed path (fox Walk clean 1.3 mm vs 1.0 mm).
             vel = np.tile(-np.median(v[on], axis=0), (T, 1))
             for t in range(T):
                 if on[t].any():
                     vel[t] = -np.median(v[t][on[t]], axis=0)
-            vel = gaussian_filter1d(vel, 0.1 * fps, axis=0, mode="wrap" if cyclic else "nearest")
             path = np.concatenate(([[0.0, 0.0]], np.cumsum(0.5 * (vel[1:] + vel[:-1]), 0) / fps))
             q[:, adr : adr + 2] += path
             notes.append(f"root motion {np.linalg.norm(vel.mean(axis=0)):.2f} m/s")
@@ -203,13 +216,14 @@ def score(clip: Clip, art: str, report: Any, clean: Any, lab: Any, q: np.ndarray
     def row(
         kind: str, det, det_c, pos, est, true, est_c, unit, k=1.0, net_of=None, dc=None, size=None
     ):
-        # Skate and jitter labels are the injected part only: net of what the clean
-        # clip shows over the same frames (noise adds in quadrature, slides roughly
-        # linearly). The other labels are the total depth / gap / excess.
+        # Skate and jitter labels are the injected part only: err* is net of what the
+        # clean clip shows over the same frames (noise adds in quadrature; slides as
+        # velocity vectors, computed by the caller). The other labels are the total
+        # depth / gap / excess.
         if net_of == "quadrature":
             net = np.sqrt(max(est**2 - est_c**2, 0.0))
-        elif net_of == "linear":
-            net = est - est_c
+        elif net_of is not None and not isinstance(net_of, str):
+            net = float(net_of)  # computed by the caller
         else:
             net = est
         dc = (mask & ~pos) | (False if dc is None else dc & ~pos)
@@ -242,19 +256,26 @@ def score(clip: Clip, art: str, report: Any, clean: Any, lab: Any, q: np.ndarray
         i = _col(c, "skating", body)
         v = c.thresholds["skate_speed_mps"]
         pos = mask & (ser * clip.fps > v)
-        slide = c.series["slide_speed"][:, i] / clip.fps
-        slide_c = cc.series["slide_speed"][:, i] / clip.fps
+        # The check's slide velocities integrated over the labelled frames: how far the
+        # contact point slid (a still foot's capture jitter cancels out of a
+        # displacement, not of a path length); net of the clean clip's own slide, the
+        # difference of the two velocity vectors.
+        vel = c.series["slide_velocity"][:, i]
+        vel_c = cc.series["slide_velocity"][:, i]
+        disp = float(np.linalg.norm(vel[mask].sum(axis=0)) / clip.fps)
+        disp_c = float(np.linalg.norm(vel_c[mask].sum(axis=0)) / clip.fps)
+        net = float(np.linalg.norm((vel - vel_c)[mask].sum(axis=0)) / clip.fps)
         row(
             "skate",
             c.series["skating"][:, i],
             cc.series["skating"][:, i],
             pos,
-            float(slide[mask].sum()),
+            disp,
             float(ser[mask].sum()),
-            float(slide_c[mask].sum()),
+            disp_c,
             "mm",
             1000.0,
-            net_of="linear",
+            net_of=net,
         )
     elif art == "penetrate":
         g, gc = f["ground"], fc["ground"]
@@ -277,6 +298,15 @@ def score(clip: Clip, art: str, report: Any, clean: Any, lab: Any, q: np.ndarray
         h_c = g.thresholds["contact_height_m"]
         pos = mask & (ser > h_c)
         fl, fl_c = g.series["floating"], gc.series["floating"]
+        # A clean flight that runs straight into the lifted stance (no support between)
+        # is one unsupported run with it, or is fitted with a lifted neighbour: whether
+        # it still is a flight is ambiguous, so such clean flight frames are don't-care.
+        flight_c = ~gc.series["supported"]
+        touching = np.zeros_like(mask)
+        for a, b in _true_runs(~g.series["supported"]):
+            if mask[a:b].any():
+                touching[a:b] = True
+        near = np.convolve(mask.astype(float), np.ones(3), "same") > 0
         row(
             "float",
             fl > 0,
@@ -287,6 +317,7 @@ def score(clip: Clip, art: str, report: Any, clean: Any, lab: Any, q: np.ndarray
             _mean(fl_c, pos),
             "mm",
             1000.0,
+            dc=flight_c & (touching | near),
         )
     elif art == "limit":
         jl, jlc = f["joint_limits"], fc["joint_limits"]
@@ -364,6 +395,12 @@ def score(clip: Clip, art: str, report: Any, clean: Any, lab: Any, q: np.ndarray
     return rows
 
 
+def _true_runs(x: np.ndarray) -> list[tuple[int, int]]:
+    m = np.concatenate(([False], np.asarray(x, bool), [False]))
+    e = np.flatnonzero(m[1:] != m[:-1])
+    return list(zip(e[0::2].tolist(), e[1::2].tolist(), strict=True))
+
+
 def _mean(x: np.ndarray, sel: np.ndarray) -> float:
     return float(np.mean(x[sel])) if sel.any() else float("nan")
 
@@ -407,10 +444,10 @@ def magnitudes(clip: Clip) -> dict[str, dict[str, Any]]:
     }
 
 
-def run_clip(clip: Clip) -> tuple[list[dict], list[str]]:
+def run_clip(clip: Clip) -> tuple[list[dict], list[str], Any]:
     rows: list[dict] = []
     notes: list[str] = []
-    clean = act_phys.check(clip.model, clip.qpos.copy(), clip.fps)
+    clean = act_phys.check(clip.model, clip.qpos, clip.fps)
     T = len(clip.qpos)
     ramp = max(3, round(0.1 * clip.fps))  # 0.1 s: 3 frames at 30 fps, 12 at 120 fps
     sp = clean.families["self_penetration"].details["worst_pairs"][:2]
@@ -458,7 +495,7 @@ def run_clip(clip: Clip) -> tuple[list[dict], list[str]]:
         except ActPhysError as exc:
             notes.append(f"{clip.name} {art}: not injected ({type(exc).__name__}: {exc})"[:300])
             continue
-        report = act_phys.check(clip.model, out.qpos.copy(), clip.fps)
+        report = act_phys.check(clip.model, out.qpos, clip.fps)
         rows.extend(score(clip, art, report, clean, out.labels, out.qpos))
         if art == "selfpen":
             lab = out.labels
@@ -472,7 +509,32 @@ def run_clip(clip: Clip) -> tuple[list[dict], list[str]]:
                 f"{clip.name} skate: {out.labels.details['body']} over phase "
                 f"{out.labels.details['phase']} ({out.labels.details['ik']} IK)"
             )
-    return rows, notes
+    return rows, notes, clean
+
+
+#: The clean clips' scores printed under "clean clips": (header, summary key, format).
+CLEAN_COLUMNS = (
+    ("skate%", "foot_skating_ratio", 100.0),
+    ("pen%", "penetration_frames_pct", 1.0),
+    ("pen max", "penetration_max_mm", 1.0),
+    ("float%", "floating_frames_pct", 1.0),
+    ("float", "floating_mm", 1.0),
+    ("selfpen%", "self_penetration_frames_pct", 1.0),
+    ("limit%", "joint_limit_frames_pct", 1.0),
+    ("jitter", "jitter_mm", 1.0),
+    ("jitter%", "jitter_frames_pct", 1.0),
+)
+
+
+def _clean_line(name: str, rep: Any) -> str:
+    cells = []
+    for _, key, k in CLEAN_COLUMNS:
+        v = rep.summary.get(key)
+        cells.append(_f(None if v is None else k * float(v), ".1f").rjust(8))
+    scale = float(rep.summary["scale_m"])
+    jit = rep.summary.get("jitter_mm")
+    rel = "—" if jit is None else f"{100 * jit / 1000 / scale:.2f}"
+    return f"{name:22s} " + " ".join(cells) + f" {rel:>8s}"
 
 
 def _f(x: float, spec: str = ".2f") -> str:
@@ -487,15 +549,17 @@ def main() -> int:
     rows: list[dict] = []
     notes: list[str] = []
     preps: list[str] = []
+    cleans: list[tuple[str, Any]] = []
     for asset, name in QUICK if args.quick else CLIPS:
         clip = prepare(asset, name)
         preps.append(
             f"{clip.name}: {len(clip.qpos)} frames at {clip.fps:g} fps, scale "
             f"{clip.scale:.3f} m ({clip.prep})"
         )
-        r, n = run_clip(clip)
+        r, n, clean = run_clip(clip)
         rows.extend(r)
         notes.extend(n)
+        cleans.append((clip.name, clean))
     print(f"bench_detection — {machine()}")
     print(f"{time.perf_counter() - t0:.0f} s\n")
     print("ground truth:")
@@ -539,6 +603,14 @@ def main() -> int:
             f"err* median {100 * float(np.median(errs)) if errs else float('nan'):.1f} %  "
             f"clean flagged max {max(r['clean_pct'] for r in rs):.1f} %"
         )
+    print(
+        "\nclean clips (the ground truth itself; % = share of frames flagged, mm; "
+        "jitter also in % of scale):"
+    )
+    hdr2 = f"{'clip':22s} " + " ".join(f"{h:>8s}" for h, _, _ in CLEAN_COLUMNS) + " jit%scl"
+    print(hdr2 + "\n" + "-" * len(hdr2))
+    for name, rep in cleans:
+        print(_clean_line(name, rep))
     print("\nnotes:")
     for n in notes:
         print("  " + n)

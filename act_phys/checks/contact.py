@@ -528,6 +528,7 @@ def run(
     height : (T, B) lowest-geometry height above the floor, m
     in_contact : (T, B) bool, height <= contact height
     slide_speed : (T, B) horizontal speed of the contact point, m/s
+    slide_velocity : (T, B, 2) its horizontal velocity (world x, y), m/s
     skating : (T, B) bool, in contact and sliding faster than the skate speed
     skating_any : (T,) bool
     """
@@ -541,7 +542,8 @@ def run(
     low = lowest_geometry(ctx, bodies)
     height = low.height - ctx.floor_height
     in_contact = height <= h_contact
-    speed = np.linalg.norm(slide_velocity(ctx, low), axis=-1)
+    velocity = slide_velocity(ctx, low)
+    speed = np.linalg.norm(velocity, axis=-1)
     skating = in_contact & (speed > v_skate)
     skating_any = skating.any(axis=1) if B else np.zeros(T, bool)
     slide_mm = speed / ctx.fps * 1000.0
@@ -581,6 +583,7 @@ def run(
             "height": height,
             "in_contact": in_contact,
             "slide_speed": speed,
+            "slide_velocity": velocity,
             "skating": skating,
             "skating_any": skating_any,
         },
@@ -597,7 +600,11 @@ def run(
             "source": source,
             "per_body": per_body,
             "contact_point": "material point lowest at frame t, carried by the body's motion"
-            " to t-1 and t+1 (central difference)",
-            "columns": {k: names for k in ("height", "in_contact", "slide_speed", "skating")},
+            f" to t-{difference_step(ctx.fps)} and t+{difference_step(ctx.fps)}"
+            " (central difference)",
+            "columns": {
+                k: names
+                for k in ("height", "in_contact", "slide_speed", "slide_velocity", "skating")
+            },
         },
     )
