@@ -35,6 +35,7 @@ from retarget.mapping import (
     save_mapping,
 )
 from retarget.robot_motion import RobotMotion
+from retarget.robots import load_robot
 from retarget.scale import ScaleFit, fit_scale
 from retarget.to_robot import RetargetOptions, to_robot
 
@@ -49,6 +50,7 @@ __all__ += [
     "ScaleSpec",
     "fit_scale",
     "load_mapping",
+    "load_robot",
     "propose_mapping",
     "save_mapping",
     "to_robot",

@@ -40,3 +40,15 @@ def test_demo_scores_are_measured(demo):
         for name in ("foot_skating_mm", "penetration_max_mm", "jerk"):
             assert np.isfinite(c[name]), (key, name)
     assert fox["check"]["joint_limit_max_deg"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_demo_retargets_onto_both_robots(demo):
+    out, summary = demo
+    for key in ("cmu_01_01_to_g1", "fox_to_go1"):
+        assert (out / f"{key}.npz").is_file() and (out / f"{key}.csv").is_file()
+        assert (out / f"{key}_rollout.npz").is_file()
+        r = summary["robots"][key]["retarget"]
+        # The robot's own joint limits are hard bounds of the solve.
+        assert r["joint_limit_max_deg"] == pytest.approx(0.0, abs=1e-6)
+        assert r["penetration_max_mm"] < 5.0
+        assert isinstance(summary["robots"][key]["simulate"]["fell"], bool)

@@ -15,6 +15,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 __all__ = ["DEMO_CLIPS", "register", "run_demo"]
 
 #: (asset or motion file in examples/data, clip, frame slice) the demo works on.
@@ -24,16 +26,29 @@ DEMO_CLIPS = (
 )
 
 
-def data_dir() -> Path:
-    """The bundled examples/data folder (a source checkout or an editable install)."""
+#: (source file, clip, frame slice, robot MJCF under examples/robots, map under
+#: examples/maps) the demo retargets and simulates.
+DEMO_ROBOTS = (
+    ("cmu_01_01.bvh", None, slice(1, 721, 4), "unitree_g1/g1.xml", "cmu_to_g1.toml"),
+    ("fox-animations.glb", "Walk", slice(None), "unitree_go1/go1.xml", "fox_to_go1.toml"),
+)
+
+
+def examples_dir(name: str = "data") -> Path:
+    """A bundled ``examples/<name>`` folder (a source checkout or an editable install)."""
     here = Path(__file__).resolve()
     for parent in here.parents:
-        cand = parent / "examples" / "data"
+        cand = parent / "examples" / name
         if cand.is_dir():
             return cand
     from act_phys.errors import InputError
 
-    raise InputError("examples/data not found: run the demo from a source checkout")
+    raise InputError(f"examples/{name} not found: run the demo from a source checkout")
+
+
+def data_dir() -> Path:
+    """The bundled examples/data folder."""
+    return examples_dir("data")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -137,6 +152,81 @@ def _demo_clip(
     return res
 
 
+def _demo_robot(
+    out: Path,
+    entry: tuple[str, str | None, slice, str, str],
+    step: _Steps,
+    render: bool,
+    size: tuple[int, int],
+) -> dict[str, Any]:
+    import act_phys
+    from act_phys.checks import check
+    from retarget import RetargetOptions, SimulateOptions, load_mapping, simulate, to_robot
+    from retarget.robots import load_robot
+
+    file_name, clip, frames, robot_file, map_file = entry
+    robot_path = examples_dir("robots") / robot_file
+    robot = load_robot(robot_path)  # with a floor: robot MJCFs come without ground
+    motion = act_phys.load(data_dir() / file_name, clip=clip)[frames]
+    if motion.fps > 30.5:
+        motion = motion.resample(30.0)
+    key = f"{Path(file_name).stem.replace('-animations', '')}_to_{robot_path.stem}"
+    res: dict[str, Any] = {"key": key}
+
+    with step(f"{key}: retarget onto {robot_path.name} with examples/maps/{map_file}"):
+        mapping = load_mapping(examples_dir("maps") / map_file)
+        rm = to_robot(motion, robot, mapping, RetargetOptions(progress=True))
+        rm.save_npz(out / f"{key}.npz")
+        rm.save_csv(out / f"{key}.csv")
+        report = check(robot, rm.qpos, rm.fps, contact_bodies=list(rm.foot_names) or None)
+        report.to_json(out / f"{key}_report.json")
+        s = report.summary
+        fps = rm.num_frames / rm.info["seconds"]["total"]
+        print(
+            f"   {rm.num_frames} frames at {fps:.0f} frames/s; keypoint error "
+            f"{np.nanmean(rm.keypoint_error) * 1e3:.1f} mm; skating "
+            f"{s['foot_skating_mm']:.1f} mm; penetration {s['penetration_max_mm']:.1f} mm; "
+            f"self-collision {s['self_penetration_frames_pct']:.1f} % of frames; joint limits "
+            f"{s['joint_limit_max_deg']:.2f} deg; jerk {s['jerk']:.0f} rad/s^3 "
+            f"-> {key}.npz, {key}.csv"
+        )
+    res["retarget"] = {k: s.get(k) for k in _HEADLINE}
+    res["retarget"]["frames_per_s"] = fps
+
+    with step(f"{key}: simulate the robot tracking it (PD + inverse dynamics)"):
+        roll = simulate(robot, rm.qpos, rm.fps, SimulateOptions(check=False, progress=True))
+        roll.save(out / f"{key}_rollout.npz")
+        rs = roll.summary
+        fell = f"fell at frame {roll.fall_frame}" if roll.fell else "stayed up"
+        print(f"   {fell} ({roll.fall_reason or 'no fall'}) -> {key}_rollout.npz")
+    res["simulate"] = {
+        "fell": bool(roll.fell),
+        "fall_frame": roll.fall_frame,
+        **{k: rs.get(k) for k in ("joint_error_rad_mean", "body_error_m_mean") if k in rs},
+    }
+
+    if render:
+        with step(f"{key}: render the robot"):
+            from act_phys.render import contact_sheet, render_frames, sheet_indices, write_png
+
+            idx = sheet_indices(rm.num_frames, 6)
+            imgs = render_frames(
+                robot,
+                rm.qpos,
+                width=size[0],
+                height=size[1],
+                frames=idx,
+                fps=rm.fps,
+                highlight_bodies=list(rm.foot_names),
+            )
+            p = write_png(
+                contact_sheet(imgs, 3, labels=[f"frame {i}" for i in idx]),
+                out / f"{key}_sheet.png",
+            )
+            print(f"   -> {p.name}")
+    return res
+
+
 #: Summary metrics the demo keeps per clip.
 _HEADLINE = (
     "foot_skating_mm",
@@ -162,6 +252,10 @@ def run_demo(
     for file_name, clip, frames in DEMO_CLIPS:
         res = _demo_clip(out, data / file_name, clip, frames, step, render, (width, height))
         summary["clips"][res.pop("key")] = res
+    summary["robots"] = {}
+    for entry in DEMO_ROBOTS:
+        res = _demo_robot(out, entry, step, render, (width, height))
+        summary["robots"][res.pop("key")] = res
     summary["steps"] = step.log
     with atomic_path(out / "summary.json") as tmp:
         tmp.write_text(json.dumps(summary, indent=2, default=float))

@@ -89,15 +89,10 @@ def _frames(text: str | None) -> slice:
 
 
 def load_robot(path: Path) -> Any:
-    """Compile a robot MJCF (through MjSpec); FormatError naming the file otherwise."""
-    import mujoco
+    """Compile a robot MJCF (through MjSpec, a floor added when it has none)."""
+    from retarget.robots import load_robot as _load
 
-    if not path.is_file():
-        raise FormatError("no such file", path=path)
-    try:
-        return mujoco.MjSpec.from_file(str(path)).compile()
-    except ValueError as exc:
-        raise FormatError(f"MuJoCo cannot load the model: {exc}", path=path) from None
+    return _load(path)
 
 
 def run(args: argparse.Namespace) -> int:

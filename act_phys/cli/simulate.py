@@ -95,21 +95,9 @@ def _frames(text: str | None, T: int) -> slice:
 
 def _load_robot(path: Path) -> Any:
     """The robot MJCF compiled through MjSpec, with a floor added when it has none."""
-    import mujoco
+    from retarget.robots import load_robot
 
-    from retarget.simulate import add_floor, has_floor
-
-    if not path.is_file():
-        raise FormatError("no such file", path=path)
-    try:
-        spec = mujoco.MjSpec.from_file(str(path))
-        model = spec.compile()
-    except ValueError as exc:
-        raise FormatError(f"MuJoCo cannot load the model: {exc}", path=path) from None
-    if not has_floor(model):
-        add_floor(spec)
-        model = spec.compile()
-    return model
+    return load_robot(path)
 
 
 def read_robot_motion(path: Path, model: Any) -> tuple[np.ndarray, float]:
