@@ -353,8 +353,8 @@ def test_bad_input():
 
 
 def _bound(pts, c):
-    """The documented accuracy of support_distance: 1.9e-4 of the farthest point."""
-    return 1.9e-4 * np.linalg.norm(pts - c, axis=-1).max()
+    """The documented accuracy of support_distance: 2.4e-4 of the farthest point."""
+    return 2.4e-4 * np.linalg.norm(pts - c, axis=-1).max()
 
 
 @pytest.mark.parametrize("B", [1, 2, 6, 40])
@@ -418,7 +418,7 @@ def test_footprint_of_a_flat_capsule(com_xy, band, expect):
         ctx, contact_bodies=[foot], in_contact=np.ones((4, 1), bool), contact_height=band
     )
     assert r.summary["com_outside_support_mm_max"] == pytest.approx(
-        1000 * expect, abs=1000 * 2e-4 * 0.2 + 1e-9
+        1000 * expect, abs=1000 * 2.4e-4 * 0.25 + 1e-9
     )
 
 
@@ -429,13 +429,27 @@ def test_footprint_of_a_capsule_on_its_end():
     m = capsule_foot(fromto=[0, 0, r, 0, 0, r + 0.2], com_xy=(0.05, 0.0))
     ctx = CheckContext(m, still(m, 3, xyz=(0.05, 0.0, 1.0)), 30.0)
     foot = m.body("foot").id
-    xy, mask = dynamics.support_footprint(ctx, [foot], np.ones((3, 1), bool), band)
-    inside = xy[0][mask[0]]
-    np.testing.assert_allclose(np.linalg.norm(inside, axis=1).max(), rho, atol=1e-12)
+    xy, radius, mask = dynamics.support_footprint(ctx, [foot], np.ones((3, 1), bool), band)
+    # the contact point and the lower cap's disk, both under the axis; the upper cap
+    # (20 cm up) and the middle are out of the band
+    assert mask[0].sum() == 2
+    np.testing.assert_allclose(xy[0][mask[0]], 0.0, atol=1e-12)
+    np.testing.assert_allclose(radius[0][mask[0]].max(), rho, atol=1e-12)
     r1 = dynamics.run(
         ctx, contact_bodies=[foot], in_contact=np.ones((3, 1), bool), contact_height=band
     )
-    # a rim point faces the centre of mass (x): the gap is 5 cm - rho, to the search's
-    # accuracy (1.9e-4 of the farthest point)
+    # a disk's support function is exact: the gap is 5 cm - rho, to the search's
+    # accuracy (2.4e-4 of the farthest point)
     got = r1.summary["com_outside_support_mm_max"] / 1000
-    assert got == pytest.approx(0.05 - rho, abs=1.9e-4 * (0.05 + rho))
+    assert got == pytest.approx(0.05 - rho, abs=2.4e-4 * (0.05 + rho))
+
+
+def test_support_distance_of_disks_is_exact():
+    # two disks of radius 0.1 at x = 0 and x = 1: the hull is a stadium
+    P = np.array([[[0.0, 0.0], [1.0, 0.0]]] * 4)
+    rad = np.full((4, 2), 0.1)
+    c = np.array([[0.5, 0.3], [0.5, 0.05], [1.4, 0.0], [-0.2, 0.2]])
+    got = dynamics.support_distance(P, np.ones((4, 2), bool), c, rad)
+    expect = [0.2, 0.0, 0.3, np.hypot(0.2, 0.2) - 0.1]
+    np.testing.assert_allclose(got, expect, atol=2.4e-4 * 1.5)
+    assert got[1] == 0.0

@@ -237,18 +237,24 @@ def solve_grf(
 
 
 def support_distance(
-    points: NDArray[np.float64], on: NDArray[np.bool_], c: NDArray[np.float64]
+    points: NDArray[np.float64],
+    on: NDArray[np.bool_],
+    c: NDArray[np.float64],
+    radius: NDArray[np.float64] | None = None,
 ) -> NDArray[np.float64]:
     """(T,) distance of ``c`` (T, 2) outside the convex hull of the in-contact ``points``
-    (T, N, 2), in the units of the input; NaN in frames with no point in contact.
+    (T, N, 2) — of disks of ``radius`` (T, N) around them when given — in the units of
+    the input; NaN in frames with no point in contact.
 
-    Vectorised over frames by the hull's support function ``h(u) = max_i u·p_i``: the
+    Vectorised over frames by the hull's support function ``h(u) = max_i u·p_i + r_i``
+    (a disk's support function is exact, so disks need no rim points): the
     distance of ``c`` outside a convex set is ``max(0, max_u u·c - h(u))`` over unit
-    directions ``u``. The maximum is found on 64 directions, then refined three times
-    by 16 directions across the two coarse steps around the best (for ``c`` outside,
-    ``u·c - h(u)`` has a single maximum, so the best sample is within one step of it):
-    the last step is 1.9e-4 rad, so the result is exact to ``1.9e-4`` times the
-    distance to the farthest point (0.03 mm for a 15 cm foot) and 0 inside.
+    directions ``u``. The maximum is found on 32 directions, then refined three times by
+    16 directions across the two steps around the best (for ``c`` outside, ``u·c - h(u)``
+    has a single maximum, so the best sample is within one step of it); frames that the
+    coarse search already proves inside skip the refinement. The last step is 4.7e-4
+    rad, so the result is exact to 2.4e-4 times the distance to the farthest point
+    (0.04 mm for a 15 cm foot), and exactly 0 inside.
     """
     P = np.asarray(points, dtype=np.float64)
     on = np.asarray(on, dtype=bool)
@@ -258,36 +264,52 @@ def support_distance(
     rows = np.flatnonzero(on.any(axis=1))
     if rows.size == 0:
         return out
-    Pr = P[rows] - c[rows, None, :]  # points relative to c: f(u) = -max_i u·(p_i - c)
+    # Only the active points, packed to the front: (R, n) with n the most in any frame.
     mask = on[rows]
-    theta = 2.0 * np.pi * np.arange(_DIRECTIONS) / _DIRECTIONS  # (K,)
-    best_t, best_f = _support_gap(Pr, mask, np.broadcast_to(theta, (rows.size, theta.size)))
+    n = int(mask.sum(axis=1).max())
+    order = np.argsort(~mask, axis=1, kind="stable")[:, :n]
+    mask = np.take_along_axis(mask, order, axis=1)
+    Pr = np.take_along_axis(P[rows], order[..., None], axis=1) - c[rows, None, :]
+    if radius is None:
+        rr = np.zeros(mask.shape)
+    else:
+        rr = np.take_along_axis(np.asarray(radius, dtype=np.float64)[rows], order, axis=1)
+    # masked entries can never be the maximum
+    rr = np.where(mask, rr, -np.inf)
+    reach = np.where(mask, np.linalg.norm(Pr, axis=-1) + rr, 0.0).max(axis=1)
     step = 2.0 * np.pi / _DIRECTIONS
+    theta = np.broadcast_to(step * np.arange(_DIRECTIONS), (rows.size, _DIRECTIONS))
+    best_t, best_f = _support_gap(Pr, rr, theta)
+    # f(u) >= d - |u - u*| reach, so a coarse maximum below -step/2 reach is inside
+    todo = np.flatnonzero(best_f > -0.5 * step * reach)
     for _ in range(_REFINEMENTS):
-        grid = best_t[:, None] + np.linspace(-step, step, _REFINE)[None, :]
-        t2, f2 = _support_gap(Pr, mask, grid)
-        better = f2 > best_f
-        best_t = np.where(better, t2, best_t)
-        best_f = np.maximum(f2, best_f)
+        if todo.size == 0:
+            break
+        grid = best_t[todo, None] + np.linspace(-step, step, _REFINE)[None, :]
+        t2, f2 = _support_gap(Pr[todo], rr[todo], grid)
+        better = f2 > best_f[todo]
+        best_t[todo] = np.where(better, t2, best_t[todo])
+        best_f[todo] = np.maximum(f2, best_f[todo])
         step = 2.0 * step / (_REFINE - 1)
     out[rows] = np.maximum(best_f, 0.0)
     return out
 
 
 #: Directions of the coarse support-function search, refinements and their samples.
-_DIRECTIONS = 64
+_DIRECTIONS = 32
 _REFINEMENTS = 3
 _REFINE = 16
 
 
 def _support_gap(
-    rel: NDArray[np.float64], mask: NDArray[np.bool_], theta: NDArray[np.float64]
+    rel: NDArray[np.float64], rad: NDArray[np.float64], theta: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Best of the directions ``theta`` (T, K): ``min_i -u·(p_i - c)`` over the masked
-    points ``rel`` (T, N, 2) = ``u·c - h(u)``; returns its angle and value per frame."""
+    """Best of the directions ``theta`` (T, K) of ``u·c - h(u) = -max_i (u·(p_i - c) +
+    r_i)`` over the disks ``rel`` (T, N, 2) = ``p_i - c`` of radii ``rad`` (T, N)
+    (``-inf`` for the entries to ignore); returns its angle and value per frame."""
     ux, uy = np.cos(theta), np.sin(theta)  # (T, K)
     proj = rel[..., 0, None] * ux[:, None, :] + rel[..., 1, None] * uy[:, None, :]  # (T,N,K)
-    proj = np.where(mask[..., None], proj, -np.inf)
+    proj += rad[..., None]
     f = -proj.max(axis=1)  # (T, K)
     k = np.argmax(f, axis=1)
     idx = np.arange(theta.shape[0])
@@ -300,17 +322,18 @@ def support_footprint(
     on: NDArray[np.bool_],
     height: float,
     points: NDArray[np.float64] | None = None,
-) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-    """The support region of each frame as points on the floor.
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """The support region of each frame as disks on the floor (points are disks of
+    radius 0); the region is their convex hull.
 
     Per in-contact body, the floor projection of the part of its geometry (its
     collision geoms, :func:`act_phys.checks.contact.body_geoms`) within ``height`` of
-    the floor: a sphere or capsule contributes, at its end centres and the middle of its
-    axis, the disk in which its ball of radius ``r`` dips into the band (radius
-    ``sqrt(2 r d - d²)`` for a dip ``d < r``, else ``r``; 8 points on its rim); a box or
-    mesh its corners / hull vertices inside the band; any other geom its lowest point.
-    The body's contact point (``points``, default its lowest point) is always included,
-    so a body in contact has support even without geometry.
+    the floor: a sphere or capsule contributes, at its end centres (and, for a capsule
+    longer than its radius, the middle of its axis), the disk in which its ball of
+    radius ``r`` dips into the band (radius ``sqrt(2 r d - d²)`` for a dip ``d < r``,
+    else ``r``); a box or mesh its corners / hull vertices inside the band. The body's
+    contact point (``points``, default its lowest point) is always included, so a body
+    in contact has support even without geometry.
 
     Parameters
     ----------
@@ -321,7 +344,8 @@ def support_footprint(
 
     Returns
     -------
-    xy : (T, N, 2) floor projections, world, m
+    xy : (T, N, 2) disk centres on the floor, world, m
+    radius : (T, N) disk radii, m
     mask : (T, N) bool, which of them support the body in that frame
     """
     m = ctx.model
@@ -330,7 +354,9 @@ def support_footprint(
     on = np.asarray(on, dtype=bool)
     if points is None:
         points = lowest_geometry(ctx, bodies).point
+    B = on.shape[1]
     xy: list[NDArray] = [np.asarray(points)[..., :2]]
+    rad: list[NDArray] = [np.zeros((T, B))]
     masks: list[NDArray] = [on]
     geoms = [(i, int(g)) for i, b in enumerate(bodies) for g in body_geoms(m, int(b))]
     if geoms:
@@ -338,7 +364,6 @@ def support_footprint(
         gx, gm = ctx._compose(m.geom_bodyid[gid], m.geom_pos[gid], m.geom_quat[gid])
         assert gm is not None
         R = gm.reshape(T, len(gid), 3, 3)
-        ring = np.stack([np.cos(_RING), np.sin(_RING)], axis=1)  # (8, 2)
         for k, (i, g) in enumerate(geoms):
             typ = int(m.geom_type[g])
             size = m.geom_size[g]
@@ -346,15 +371,15 @@ def support_footprint(
             if typ in (_SPHERE, _CAPSULE):
                 r = float(size[0])
                 half = float(size[1]) if typ == _CAPSULE else 0.0
-                for s in (-1.0, 0.0, 1.0) if half > 0 else (0.0,):
+                # the dip disk's radius is concave along the axis: the ends and, when the
+                # capsule is long enough for it to matter, the middle
+                samples = (0.0,) if half <= 0 else (-1.0, 1.0) if half <= r else (-1.0, 0.0, 1.0)
+                for s in samples:
                     centre = c + s * half * Rg[:, :, 2]
-                    dip = np.clip(top - (centre[:, 2] - r), 0.0, None)
-                    rho = np.sqrt(
-                        np.clip(2.0 * r * np.minimum(dip, r) - np.minimum(dip, r) ** 2, 0.0, None)
-                    )
-                    pts = centre[:, None, :2] + rho[:, None, None] * ring[None]
-                    xy.append(pts)
-                    masks.append(np.repeat((on[:, i] & (dip > 0))[:, None], len(ring), axis=1))
+                    dip = np.clip(top - (centre[:, 2] - r), 0.0, r)
+                    xy.append(centre[:, None, :2])
+                    rad.append(np.sqrt(np.maximum(2.0 * r * dip - dip * dip, 0.0))[:, None])
+                    masks.append((on[:, i] & (dip > 0))[:, None])
             elif typ in (_BOX, _MESH):
                 if typ == _BOX:
                     local = _CORNERS * size
@@ -364,11 +389,11 @@ def support_footprint(
                     local = _hull_vertices(m, int(m.geom_dataid[g]))
                 world = c[:, None, :] + np.einsum("tij,vj->tvi", Rg, local)
                 xy.append(world[..., :2])
+                rad.append(np.zeros(world.shape[:2]))
                 masks.append(on[:, i, None] & (world[..., 2] <= top))
-    return np.concatenate(xy, axis=1), np.concatenate(masks, axis=1)
+    return np.concatenate(xy, axis=1), np.concatenate(rad, axis=1), np.concatenate(masks, axis=1)
 
 
-_RING = 2.0 * np.pi * np.arange(8) / 8
 _CORNERS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
 _SPHERE = int(mujoco.mjtGeom.mjGEOM_SPHERE)
 _CAPSULE = int(mujoco.mjtGeom.mjGEOM_CAPSULE)
@@ -558,10 +583,10 @@ def run(
     # Centre of mass against the support polygon ----------------------------------------
     support_any = on.any(axis=1)
     if support == "footprint":
-        fxy, fmask = support_footprint(ctx, bodies, on, h, pts)
+        fxy, frad, fmask = support_footprint(ctx, bodies, on, h, pts)
     else:
-        fxy, fmask = pts[:, :, :2], on
-    outside = 1000.0 * support_distance(fxy, fmask, com[:, :2])
+        fxy, frad, fmask = pts[:, :, :2], None, on
+    outside = 1000.0 * support_distance(fxy, fmask, com[:, :2], frad)
     ns = int(support_any.sum())
     out_s = outside[support_any]
 
