@@ -5,11 +5,11 @@ check family found (:class:`~act_phys.checks.base.FamilyResult`), plus what the 
 are relative to: frames and fps, the character's scale, the floor and how it was
 chosen, the preset, and the model.
 
-JSON schema (``schema_version`` "1.0"; :data:`REPORT_JSON_SCHEMA` is the same as a JSON
+JSON schema (``schema_version`` "1.1"; :data:`REPORT_JSON_SCHEMA` is the same as a JSON
 Schema document)::
 
     {
-      "schema_version": "1.0",
+      "schema_version": "1.1",
       "tool": {"name": "act-phys", "version": str},
       "source": {...},                 # what was checked (path, clip), may be empty
       "frames": int, "fps": float, "preset": "default" | "gmd" | "physdiff",
@@ -37,6 +37,16 @@ frames of the unsupported, non-ballistic gap, mm), ``penetration_max_mm``,
 (percent), ``_m``, ``_mps``; ``_ratio`` is a fraction.
 
 Non-finite numbers are written as ``null``; boolean series as ``true``/``false``.
+
+Versions. "1.1" adds fields and keeps every "1.0" field (so 1.0 reports still load):
+``ground`` series ``com_acc_z`` and thresholds ``ballistic_residual_m``,
+``ballistic_noise_m``, ``ballistic_window_s``; ``self_penetration`` series ``pair_depth``
+(T, P) named by ``details["columns"]``; ``contact`` series ``slide_velocity`` (T, B, 2);
+``smoothness`` series ``jitter`` (per-frame flag) and ``jitter_local_mm``, summary
+``jitter_frames_pct``, thresholds ``jitter_tolerance_m``/``_rel``,
+``jitter_filter_frames``, ``jitter_flag_window_frames`` (``jitter_window_s`` and
+``jitter_window_frames`` are gone with the old filter); ``dynamics`` threshold
+``contact_height_m`` always present and detail ``support_region``.
 """
 
 from __future__ import annotations
@@ -61,6 +71,7 @@ if TYPE_CHECKING:
     from act_phys.checks.base import FamilyResult
 
 __all__ = [
+    "READABLE_VERSIONS",
     "REPORT_JSON_SCHEMA",
     "SCHEMA_VERSION",
     "SUMMARY_KEYS",
@@ -69,7 +80,9 @@ __all__ = [
     "parse_gate",
 ]
 
-SCHEMA_VERSION = "1.0"
+SCHEMA_VERSION = "1.1"
+#: Schema versions :meth:`Report.from_dict` reads.
+READABLE_VERSIONS = ("1.0", "1.1")
 
 #: Keys every report's summary holds (``None`` where not applicable).
 SUMMARY_KEYS = (
@@ -390,10 +403,10 @@ class Report:
         from act_phys.checks.base import FamilyResult
 
         try:
-            if d.get("schema_version") != SCHEMA_VERSION:
+            if d.get("schema_version") not in READABLE_VERSIONS:
                 raise InputError(
                     f"report schema_version {d.get('schema_version')!r}; "
-                    f"this act-phys reads {SCHEMA_VERSION!r}"
+                    f"this act-phys reads {list(READABLE_VERSIONS)}"
                 )
             fams = {
                 n: FamilyResult(

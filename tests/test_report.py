@@ -36,7 +36,7 @@ def test_json_validates_against_schema_and_round_trips(report, tmp_path):
     jsonschema = pytest.importorskip("jsonschema")
     d = json.loads(report.to_json())
     jsonschema.validate(d, REPORT_JSON_SCHEMA)
-    assert d["schema_version"] == "1.0"
+    assert d["schema_version"] == "1.1"
     assert d["floor"] == {"height_m": 0.0, "mode": "default"}
     assert d["model"]["contact_bodies"] == ["l_foot", "r_foot"]
     h = np.asarray(d["families"]["contact"]["series"]["height"])
@@ -105,3 +105,11 @@ def test_from_json_rejects_garbage(tmp_path):
         Report.from_json(p)
     with pytest.raises(InputError, match="schema_version"):
         Report.from_dict({"schema_version": "0.1"})
+
+
+def test_reads_a_1_0_report(report):
+    # 1.1 only adds fields: a report written as 1.0 still loads
+    d = json.loads(report.to_json())
+    d["schema_version"] = "1.0"
+    back = Report.from_dict(d)
+    assert back.summary == report.summary
