@@ -317,11 +317,11 @@ def quality(clips, artifacts, frames):
         )
         for art in artifacts:
             try:
-                qc, frames = corrupt(clip, art)
+                qc, mask = corrupt(clip, art)
             except Exception as exc:  # an artifact a clip cannot take (no limited joint...)
                 print(f"{name:8s} {art:10s} skipped: {exc}")
                 continue
-            gt_frames[art] = clip.metrics(clip.qpos, frames)
+            gt_frames[art] = clip.metrics(clip.qpos, mask)
             t0 = time.perf_counter()
             res = refine(
                 clip.model,
@@ -334,7 +334,7 @@ def quality(clips, artifacts, frames):
             )
             t_ref = time.perf_counter() - t0
             q_ik, t_ik = ik_baseline(clip, qc)
-            b, a, k = (clip.metrics(x, frames) for x in (qc, res.qpos, q_ik))
+            b, a, k = (clip.metrics(x, mask) for x in (qc, res.qpos, q_ik))
             print(f"{name:8s} {art:10s} {'input':8s} {fmt(b)}")
             print(f"{'':8s} {'':10s} {'refined':8s} {fmt(a)}   {t_ref:6.1f}")
             print(f"{'':8s} {'':10s} {'ik':8s} {fmt(k)}   {t_ik:6.1f}")
