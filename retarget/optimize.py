@@ -927,6 +927,8 @@ class SolverOptions:
         default: far from the solution they are large and stale (they were computed for
         another linearisation) and pushed the next step far past the solution; the inner
         iterations re-find them in a few cheap solves.
+    polish_iterations : extra iterations allowed after ``max_iterations`` while some
+        constraint is still violated by more than ``ctol``.
     max_step : largest tangent step per iteration (rad, or m for translations); a longer
         step is scaled down before the line search (the linearisation does not hold
         that far).
@@ -935,6 +937,7 @@ class SolverOptions:
     """
 
     max_iterations: int = 6
+    polish_iterations: int = 4
     penalty: float = 1e3
     inner_iterations: int = 8
     inner_tol: float = 1e-3
@@ -950,7 +953,13 @@ class SolverOptions:
     threads: int | None = None
 
     def __post_init__(self) -> None:
-        for name in ("max_iterations", "inner_iterations", "max_backtracks", "max_expansions"):
+        for name in (
+            "max_iterations",
+            "polish_iterations",
+            "inner_iterations",
+            "max_backtracks",
+            "max_expansions",
+        ):
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or v < 0:
                 raise InputError(f"SolverOptions.{name} must be an int >= 0, got {v!r}")
@@ -1337,10 +1346,12 @@ class _Solver:
         history: list[dict[str, float]] = []
         status = "max_iterations"
         iterations = 0
-        for _ in range(self.o.max_iterations):
+        for _ in range(self.o.max_iterations + self.o.polish_iterations):
             iterations += 1
             ne, f, groups = self.linearize(fr)
             self._check_finite(f, groups)
+            if iterations > self.o.max_iterations and self._violation(groups, None) < self.o.ctol:
+                break  # polishing is only for constraints still violated
             merit0 = self.merit(f, groups, None)
             viol0 = self._violation(groups, None)
             delta, info = self.step(fr, groups, ne)
