@@ -170,6 +170,27 @@ def test_contact_by_height_not_speed():
     assert r.summary["foot_skating_ratio"] == 1.0
 
 
+def test_lift_off_through_the_band_is_not_skating():
+    # a sphere (scale 1 m: contact band 3 cm, skate speed 0.2 m/s) moving forward at
+    # 0.5 m/s while rising at 0.5 m/s out of the band: in contact, but stepping, not
+    # sliding; the same forward motion at one height skates
+    m = single_geom(G.mjGEOM_SPHERE, [0.05])
+    T, fps = 12, 60.0
+    t = np.arange(T) / fps
+    x = 0.5 * t
+    rise = free_qpos(np.c_[x, np.zeros(T), 0.05 + 0.5 * t])
+    r = contact.run(CheckContext(m, rise, fps), bodies=[1])
+    on = r.series["in_contact"][:, 0]
+    assert on[:3].all() and not on[-1]  # the bottom leaves the 3 cm band after 0.06 s
+    np.testing.assert_allclose(r.series["vertical_speed"][1:-1, 0], 0.5, rtol=1e-9)
+    assert not r.series["planted"].any() and not r.series["skating"].any()
+    assert r.summary["foot_skating_ratio"] == 0.0
+    flat = free_qpos(np.c_[x, np.zeros(T), np.full(T, 0.05)])
+    r2 = contact.run(CheckContext(m, flat, fps), bodies=[1])
+    assert r2.series["planted"].all() and r2.summary["foot_skating_ratio"] == 1.0
+    np.testing.assert_allclose(r2.series["slide_velocity"][..., 0], 0.5, rtol=1e-9)
+
+
 def test_absolute_contact_height_override():
     m = single_geom(G.mjGEOM_SPHERE, [0.05], scale=2.0)
     q = free_qpos([[0, 0, 0.05 + 0.04]])

@@ -30,8 +30,16 @@ Contact point and slide
 Metrics
     ``foot_skating_mm`` — mean horizontal slide per in-contact (body, frame), mm/frame
     (slide speed / fps); ``foot_skating_scale`` the same as a fraction of scale;
-    ``foot_skating_ratio`` — share of all frames in which some in-contact body slides
+    ``foot_skating_ratio`` — share of all frames in which some *planted* body slides
     faster than the skate speed, default 0.2·scale/s (18 cm/s for the 0.91 m CMU leg).
+    Planted: in contact and its contact point moving vertically no faster than the skate
+    speed. A foot that rises out of, or drops into, the contact band faster than that is
+    lifting off or touching down, and its horizontal motion on the way is a step, not a
+    slide on the floor: on the clean CMU 01_01 frames 0-480 the frames that skate without
+    this test are lift-offs and landings (median vertical speed of the contact point
+    0.19-0.32 m/s, against 0.01-0.02 m/s in the other contact frames), and it halves the
+    frames that skate (10.8 % to 6.0 %). Sliding along the floor keeps the point at one
+    height, so this hides no skating; contact itself stays by height alone.
     Why 0.2: a planted or rolling contact's material point does not slide at all, but
     captured stance feet drift and jitter; on the clean CMU 01_01 capture the in-contact
     slide speed has median 0.04·scale/s, 75th percentile 0.08 and 90th percentile
@@ -66,6 +74,7 @@ __all__ = [
     "DIFFERENCE_TIME",
     "LowestGeometry",
     "body_geoms",
+    "contact_point_velocity",
     "difference_step",
     "geom_lowest",
     "geom_lowest_z",
@@ -414,7 +423,13 @@ def difference_step(fps: float) -> int:
 
 
 def slide_velocity(ctx: CheckContext, low: LowestGeometry) -> NDArray[np.float64]:
-    """(T, B, 2) horizontal velocity (m/s) of each body's contact point.
+    """(T, B, 2) horizontal velocity (m/s) of each body's contact point
+    (:func:`contact_point_velocity` without its vertical part)."""
+    return contact_point_velocity(ctx, low)[..., :2]
+
+
+def contact_point_velocity(ctx: CheckContext, low: LowestGeometry) -> NDArray[np.float64]:
+    """(T, B, 3) velocity (m/s, world) of each body's contact point.
 
     The contact point at ``t`` is the material point lowest at ``t``; it is carried by
     the body's rigid motion to ``t-k`` and ``t+k`` (:func:`difference_step`, clamped at
@@ -422,7 +437,7 @@ def slide_velocity(ctx: CheckContext, low: LowestGeometry) -> NDArray[np.float64
     """
     T, B = low.height.shape
     if T < 2 or B == 0:
-        return np.zeros((T, B, 2))
+        return np.zeros((T, B, 3))
     b = low.bodies
     x = ctx.xpos[:, b]  # (T, B, 3)
     X = ctx.xmat[:, b].reshape(T, B, 3, 3)
@@ -434,7 +449,7 @@ def slide_velocity(ctx: CheckContext, low: LowestGeometry) -> NDArray[np.float64
     p_hi = x[hi] + np.einsum("tbij,tbj->tbi", X[hi], r)
     p_lo = x[lo] + np.einsum("tbij,tbj->tbi", X[lo], r)
     dt = ((hi - lo) / ctx.fps)[:, None, None]
-    return (p_hi[..., :2] - p_lo[..., :2]) / dt
+    return (p_hi - p_lo) / dt
 
 
 # ---------------------------------------------------------------------- bodies
@@ -529,7 +544,9 @@ def run(
     in_contact : (T, B) bool, height <= contact height
     slide_speed : (T, B) horizontal speed of the contact point, m/s
     slide_velocity : (T, B, 2) its horizontal velocity (world x, y), m/s
-    skating : (T, B) bool, in contact and sliding faster than the skate speed
+    vertical_speed : (T, B) its vertical velocity, m/s (positive up)
+    planted : (T, B) bool, in contact and moving vertically no faster than the skate speed
+    skating : (T, B) bool, planted and sliding faster than the skate speed
     skating_any : (T,) bool
     """
     opt = options or CheckOptions()
@@ -542,9 +559,11 @@ def run(
     low = lowest_geometry(ctx, bodies)
     height = low.height - ctx.floor_height
     in_contact = height <= h_contact
-    velocity = slide_velocity(ctx, low)
+    v3 = contact_point_velocity(ctx, low)
+    velocity = v3[..., :2]
     speed = np.linalg.norm(velocity, axis=-1)
-    skating = in_contact & (speed > v_skate)
+    planted = in_contact & (np.abs(v3[..., 2]) <= v_skate)
+    skating = planted & (speed > v_skate)
     skating_any = skating.any(axis=1) if B else np.zeros(T, bool)
     slide_mm = speed / ctx.fps * 1000.0
     n_contact = int(in_contact.sum())
@@ -584,6 +603,8 @@ def run(
             "in_contact": in_contact,
             "slide_speed": speed,
             "slide_velocity": velocity,
+            "vertical_speed": v3[..., 2],
+            "planted": planted,
             "skating": skating,
             "skating_any": skating_any,
         },
@@ -604,7 +625,15 @@ def run(
             " (central difference)",
             "columns": {
                 k: names
-                for k in ("height", "in_contact", "slide_speed", "slide_velocity", "skating")
+                for k in (
+                    "height",
+                    "in_contact",
+                    "slide_speed",
+                    "slide_velocity",
+                    "vertical_speed",
+                    "planted",
+                    "skating",
+                )
             },
         },
     )
