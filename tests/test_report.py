@@ -77,7 +77,9 @@ def test_gates(report):
     assert report.gate(["penetration_max_mm>25", "foot_skating_mm<=1"]) == []
     fails = report.gate(["penetration_max_mm>=20", "foot_skating_ratio>0.5"])
     assert fails[0].startswith("penetration_max_mm = 20 >= 20")
-    assert fails[1].startswith("foot_skating_ratio = 1 > 0.5")
+    # 28 of 30 frames: around the 2 cm drop at frame 15 the feet move down at 0.3 m/s,
+    # faster than the skate speed, so those two frames are not planted
+    assert fails[1].startswith("foot_skating_ratio = 0.933333 > 0.5")
     assert report.gate(["mpjpe_mm>1"]) == []  # not measured: never fails
     with pytest.raises(InputError, match=r"unknown metric 'skating'.*foot_skating_mm"):
         report.gate(["skating>1"])
