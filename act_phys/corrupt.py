@@ -15,7 +15,8 @@ Artifacts and their ground truth (``Labels.series`` is the per-frame injected ma
 ``skate``
     A stance foot is dragged horizontally by ``magnitude`` m over one stance phase. A
     stance phase is a run of at least three frames in which, in the clean clip, the
-    body's lowest geometry is within the contact height of the floor and its contact
+    body is planted (its lowest geometry within the contact height of the floor, its
+    contact point moving vertically no faster than the skate speed) and its contact
     point slides slower than the skate speed (the thresholds of
     :class:`~act_phys.checks.CheckOptions`). Only that foot slides: the joints of its
     leg chain (the body and its ancestors up to, not including, the first branching
@@ -29,7 +30,7 @@ Artifacts and their ground truth (``Labels.series`` is the per-frame injected ma
     it is held to the end. Labels: ``series`` is the horizontal slide of the contact
     point per frame (m/frame) caused by the injection, measured on the solved poses by
     the same central difference the contact check uses; ``mask`` is the frames in which
-    the foot is in contact and that slide is non-zero. The foot's height is unchanged
+    the foot is planted and that slide is non-zero. The foot's height is unchanged
     (to the solver's tolerance, reported as ``details["ik_max_error_m"]``), so its
     contact frames are the clean clip's.
 
@@ -98,10 +99,10 @@ from numpy.typing import ArrayLike, NDArray
 from act_phys._atomic import atomic_path
 from act_phys.checks.base import CheckContext, CheckOptions, model_scale
 from act_phys.checks.contact import (
+    contact_point_velocity,
     lowest_geometry,
     physical_bodies,
     resolve_contact_bodies,
-    slide_velocity,
 )
 from act_phys.errors import FormatError, InputError, SolverError
 
@@ -846,8 +847,11 @@ def _skate(s: _Setup) -> Injected:
     ctx = s.context()
     low = lowest_geometry(ctx, bodies)
     height = low.height - s.floor
-    speed = np.linalg.norm(slide_velocity(ctx, low), axis=-1)
-    stance = (height <= h_c) & (speed <= v_still)
+    v3 = contact_point_velocity(ctx, low)
+    speed = np.linalg.norm(v3[..., :2], axis=-1)
+    # planted as the contact check has it: in the band, not lifting off or touching down
+    planted = (height <= h_c) & (np.abs(v3[..., 2]) <= v_still)
+    stance = planted & (speed <= v_still)
     if s.frames is not None:
         inside = np.zeros(s.T, bool)
         inside[s.frames[0] : s.frames[1]] = True
@@ -933,8 +937,7 @@ def _skate(s: _Setup) -> Injected:
     lo, hi = np.maximum(tt - 1, 0), np.minimum(tt + 1, s.T - 1)
     span = np.maximum(hi - lo, 1)
     slide = np.linalg.norm(disp[hi] - disp[lo], axis=1) / span
-    in_contact = height[:, i] <= h_c
-    mask = in_contact & (slide > 1e-9 * s.scale)
+    mask = planted[:, i] & (slide > 1e-9 * s.scale)
     slide = np.where(mask, slide, 0.0)
     # Contact bodies carried rigidly with the foot slide with it.
     all_contact, _ = resolve_contact_bodies(m, None)

@@ -294,7 +294,9 @@ def test_skate_drags_only_that_foot(biped) -> None:
     out = inject(m, q, FPS, "skate", magnitude=D, body="foot_l", frames=(0, 22), seed=2)
     lab = out.labels
     det = lab.details
-    assert det["phase"] == [0, 22] and det["return"] is not None
+    # frame 21's central difference reaches frame 22, where the foot lifts faster than
+    # the skate speed: not planted, so the phase ends at 21
+    assert det["phase"] == [0, 21] and det["return"] is not None
     assert det["ik"] == "6-D pose" and det["ik_max_error_m"] < 1e-9
     point = np.asarray(det["contact_point_body_m"])
     p0 = _point(m, q, "foot_l", point)
@@ -302,7 +304,7 @@ def test_skate_drags_only_that_foot(biped) -> None:
     disp = p1 - p0
     u = np.asarray(det["direction"])
     # Dragged by exactly D along the direction by the end of the phase, never vertically.
-    np.testing.assert_allclose(disp[21], D * u, atol=1e-9)
+    np.testing.assert_allclose(disp[20], D * u, atol=1e-9)
     np.testing.assert_allclose(disp[:, 2], 0.0, atol=1e-9)
     np.testing.assert_allclose(disp[:, :2] @ u[:2], np.asarray(det["offset_m"]), atol=1e-9)
     # The foot is back in place after the swing; the other foot never moves.
@@ -311,11 +313,11 @@ def test_skate_drags_only_that_foot(biped) -> None:
     # Series = per-frame slide by central differences, in contact frames only.
     c = np.linalg.norm(disp[2:, :2] - disp[:-2, :2], axis=1) / 2
     np.testing.assert_allclose(lab.series[1:-1], np.where(lab.mask[1:-1], c, 0.0), atol=1e-12)
-    assert lab.mask[:22].all() and not lab.mask[23:31].any()  # the return is in the air
-    assert lab.series[:22].sum() == pytest.approx(D, rel=0.02)
+    assert lab.mask[:21].all() and not lab.mask[22:31].any()  # the return is in the air
+    assert lab.series[:21].sum() == pytest.approx(D, rel=0.02)
     assert lab.bodies[0] == "foot_l" and set(lab.joints) == {"hip_l", "knee_l", "ankle_l"}
     # Foot orientation kept: the foot's lowest point stays on the floor.
-    np.testing.assert_allclose(_floor_distance(m, out.qpos)[:22], 0.0, atol=1e-9)
+    np.testing.assert_allclose(_floor_distance(m, out.qpos)[:21], 0.0, atol=1e-9)
 
 
 def test_skate_without_stance_phase_raises(biped) -> None:
