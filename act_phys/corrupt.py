@@ -865,7 +865,8 @@ def _skate(s: _Setup) -> Injected:
         names = [m.body(int(b)).name for b in bodies]
         raise InputError(
             f"skate found no stance phase of >= {MIN_PHASE} frames (lowest geometry within "
-            f"{h_c:.4g} m of the floor, sliding slower than {v_still:.4g} m/s) for {names}"
+            f"{h_c:.4g} m of the floor, moving vertically and sliding slower than "
+            f"{v_still:.4g} m/s) for {names}"
             + ("" if s.frames is None else f" in frames {s.frames}")
         )
     i, a, b = best
