@@ -1,6 +1,6 @@
 """Do the checks find known artifacts? Per-frame recall/precision and magnitude error.
 
-Run: ``python benchmarks/bench_detection.py [--quick]`` (about two minutes on one core;
+Run: ``python benchmarks/bench_detection.py [--quick]`` (about 30 s on one core;
 ``--quick`` runs the fox walk and the CMU slice only).
 
 For each ground-truth clip (bundled glTF assets and a slice of CMU 01_01) each artifact
@@ -10,53 +10,65 @@ compared with the labels.
 
 Ground-truth preparation (stated, because the raw clips are not physically clean):
 
-1. **Floor.** The asset clips stand on a floor the builder's geometry does not put at
-   z = 0 (its capsules reach below the skinned mesh; see ``rest_lift_m``), so every
-   clip is shifted vertically by the checks' own robust floor estimate
-   (``floor="auto"``), making the floor z = 0 for clean and corrupted clips alike.
-2. **Root motion.** The asset locomotion clips are *in place* (the root never moves,
-   the stance feet slide backwards as on a treadmill: the median in-contact foot
-   slides faster than the skate speed). Such a clip is given, frame by frame, the
-   horizontal root velocity that cancels the median velocity of its in-contact feet
-   (the usual root-motion extraction from foot plants), so its stance feet are nearly
-   still.
-3. **Length.** A cyclic clip (last pose within 1.5 median frame steps of the first) is
-   played three times so the injected ranges have ramps and a plateau.
+1. **Floor.** Every clip is shifted vertically by the checks' own robust floor
+   estimate (``floor="auto"``), making the floor z = 0 for clean and corrupted clips.
+2. **Root motion.** The asset locomotion clips are *in place*: the root never moves and
+   the stance feet slide backwards as on a treadmill, which the checks report as the
+   skating it is (the raw clip's skating ratio is in the notes: 0.81-1.0 for the asset
+   cycles). Such a clip is given, frame by frame, the horizontal root velocity that
+   cancels the median velocity of its in-contact feet (the usual root-motion
+   extraction from foot plants), so its median stance foot is still. The other feet of
+   a quadruped, spider or snake keep their own speeds, so these ground truths still
+   skate (the "clean clips" table), and some have no still stance phase to drag at all.
+3. **Length.** A cycle (last pose within 1.5 median frame steps of the first; a last
+   frame nearer than half a step repeats the first pose and is dropped) is looped to
+   at least 16 s, so each artifact has a few hundred labelled frames: the magnitude of a
+   noise is only known to ~9 % from 40 frames of a 3-d noise, whatever the estimator.
 
 Every artifact ramps in and out over 0.1 s (3 frames at 30 fps, 12 at 120 fps).
 
 Scoring. ``P`` are the labelled frames whose injected magnitude exceeds the check's own
 tolerance for that family (a 1 mm penetration is not expected to be reported by a check
-whose tolerance is 1 % of scale); labelled frames below it are "don't care" and count
-neither way. Recall = detected ∩ P / P; precision = detected ∩ P / (detected − don't
-care). Detected frames per family:
+whose tolerance is 1 % of scale); labelled frames below it are "don't care" (``dc``) and
+count neither way. Recall = detected ∩ P / P; precision = detected ∩ P / (detected −
+don't care). ``prec*`` also sets aside the frames the same detector flags in the clean
+clip (the ground truth's own artifacts); ``err`` is the relative magnitude error,
+``err*`` net of the clean clip's own value. Detected frames per family:
 
-- skate: ``contact.skating`` of the dragged body (in contact and sliding faster than
-  the skate speed); magnitude: the check's slide velocity (``contact.slide_velocity``)
-  integrated over the labelled frames — how far the contact point slid — vs the
-  injected drag (the sum of the labels' series); ``err*`` integrates the difference of
-  the check's slide velocities (corrupted − clean), setting aside a stance foot that
-  already drifts in the clean clip (by construction of the drag, which translates the
-  foot's clean pose, this equals the drag up to the IK's tolerance).
-- penetrate: ``ground.penetration > penetration_tolerance``; magnitude: mean depth over
-  P vs the labels' mean depth over P.
-- float: ``ground.floating > 0``; P = labelled frames with the gap above the contact
-  height; magnitude: mean gap over P. A clean flight frame (unsupported in the clean
-  clip) that ends up in one unsupported run with the lifted stance, or next to a
-  labelled frame, is don't-care: a 1-3 frame trot flight that runs straight into a
-  hover cannot be told from the hover by its vertical dynamics.
-- limit: ``joint_limits.excess_deg`` of the pushed joint > the tolerance; magnitude:
-  mean excess over P.
-- selfpen: ``self_penetration.depth > tolerance`` (the deepest pair of the frame);
-  magnitude: mean depth over P. The row ``selfpen/pair`` scores only the labelled body
-  pair, from the report's per-pair series ``self_penetration.pair_depth``.
-- jitter: root-position noise of std σ = 1 % of scale; ``smoothness.jitter`` (the RMS
-  jitter over bodies and 1/6 s above its tolerance, 0.5 % of scale); magnitude: RMS of
-  the per-frame ``smoothness.jitter_mm`` over P vs σ.
+- skate: ``contact.skating`` of the dragged body (planted — in contact, not lifting off
+  or touching down — and sliding faster than the skate speed), dragged over its longest
+  still stance phase (at most 0.3 s) at 3x the skate speed; magnitude: the check's
+  slide velocity (``contact.slide_velocity``) integrated over the labelled frames — how
+  far the contact point slid — vs the injected drag (the sum of the labels' series);
+  ``err*`` integrates the difference of the check's slide velocities (corrupted −
+  clean), setting aside a stance foot that already drifts in the clean clip (the drag
+  translates the foot's clean pose, so this equals the drag up to the IK's tolerance:
+  it checks consistency, ``err`` on a still ground truth such as CMU checks accuracy).
+- penetrate: root lowered by 5 % of scale over the middle half;
+  ``ground.penetration > penetration_tolerance``; magnitude: mean depth over P.
+- float: root raised by 10 % of scale over the longest grounded run;
+  ``ground.floating > 0``; P = labelled frames with the gap above the contact height;
+  magnitude: mean gap over P. A clean flight frame (unsupported in the clean clip) that
+  ends up in one unsupported run with the lifted stance, or next to a labelled frame,
+  is don't-care: a 1-3 frame trot flight that runs straight into a hover cannot be told
+  from the hover by its vertical dynamics.
+- limit: a joint pushed 0.2 rad past its range; ``joint_limits.excess_deg`` of that
+  joint > the tolerance; magnitude: mean excess over P.
+- selfpen: a limb driven 3 % of scale into the trunk; ``self_penetration.depth >
+  tolerance`` (the deepest pair of the frame); magnitude: mean depth over P. The row
+  ``selfpen/pair`` scores only the labelled body pair, from the report's per-pair
+  series ``self_penetration.pair_depth``.
+- jitter: Gaussian noise on every hinge and ball joint over the middle half, its size
+  (rad) set so the body positions move by 2 % of scale (RMS over bodies and
+  coordinates; 4x the check's tolerance, as the other artifacts are 3-5x theirs);
+  ``smoothness.jitter``; magnitude: RMS of the per-frame ``smoothness.jitter_mm`` over
+  P vs the RMS displacement of the bodies actually injected. The check's filter spans 7
+  frames, so the 3 frames either side of the noisy range are don't-care.
 
-``clean`` is the same detector on the clean clip over all frames (share of frames
-flagged) and the same magnitude statistic over the labelled frames: what "near zero"
-means, measured.
+``clean%``/``clean`` are the same detector on the clean clip over all frames (share of
+frames flagged) and the same magnitude statistic over the labelled frames; the "clean
+clips" table gives every family's score on the ground truths: what "near zero" means,
+measured.
 """
 
 from __future__ import annotations
