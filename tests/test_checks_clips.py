@@ -2,18 +2,17 @@
 
 Measured (and asserted with a margin below):
 
-- fox ``Walk`` (30 frames at 30 fps). The built fox's paws sit 33 mm below the glTF's
-  z = 0 at rest, so the clip is scored with ``floor="auto"`` (the estimate lands at
-  -33.4 mm, the rest-pose paw height): penetration max 11.7 mm in one frame, mean
-  0.54 mm, 3.3 % of frames over the 1 %-of-scale tolerance (10.4 mm). Joint limits are
-  inferred from the fox's own clips, so the excess is 0. The clip walks in place, so its
-  stance paws slide backwards at the walking speed: foot skating ratio 1.0 is correct.
+- fox ``Walk`` (30 frames at 30 fps), scored with ``floor="auto"`` (the estimate lands
+  at -4.0 mm with the skin-fitted capsules): penetration max 6.8 mm, mean 0.99 mm, no
+  frame over the 1 %-of-scale tolerance (10.4 mm). Joint limits are inferred from the
+  fox's own clips, so the excess is 0. The clip walks in place, so its stance paws slide
+  backwards at the walking speed: foot skating ratio 1.0 is correct.
 - fox ``Idle``: penetration 0, skating ratio 0.
 - CMU 01_01 (2752 frames at 120 fps), floor z = 0: penetration mean 0.21 mm, 0.7 % of
-  frames over the 9.1 mm tolerance — one 19-frame episode (frame 2018) of up to 41 mm,
-  where the captured left toe end site itself goes 19 mm below z = 0 and the toe capsule
-  adds its 23 mm radius; self-penetration in 1.1 % of frames (the shins brushing during a
-  landing, up to 10.6 mm).
+  frames over the 9.1 mm tolerance — one 19-frame episode (frames 2018-2036) of up to
+  41 mm, where the captured left toe end site itself goes 19 mm below z = 0 and the toe
+  capsule adds its radius; self-penetration 0 (pairs that touch in the reference motion
+  are excluded by mjcf). Its jump flight (frames 432-467) is airborne, not floating.
 """
 
 from __future__ import annotations
