@@ -788,7 +788,8 @@ class VelocityLimits(Constraint):
         self.vmax, self.fps, self.scale = v, float(fps), float(scale)
         self.q_of_v = {}
         for j in range(model.njnt):
-            if model.jnt_type[j] in (_J.mjJNT_HINGE, _J.mjJNT_SLIDE):
+            # int(): a numpy integer is not `in` a tuple of pybind enums.
+            if int(model.jnt_type[j]) in (int(_J.mjJNT_HINGE), int(_J.mjJNT_SLIDE)):
                 self.q_of_v[int(model.jnt_dofadr[j])] = int(model.jnt_qposadr[j])
         self.dofs = np.array([d for d in sorted(self.q_of_v) if np.isfinite(v[d])], np.int64)
 
