@@ -52,3 +52,14 @@ def test_demo_retargets_onto_both_robots(demo):
         assert r["joint_limit_max_deg"] == pytest.approx(0.0, abs=1e-6)
         assert r["penetration_max_mm"] < 5.0
         assert isinstance(summary["robots"][key]["simulate"]["fell"], bool)
+
+
+def test_demo_refine_repairs_the_injected_artifacts(demo):
+    out, summary = demo
+    r = summary["refine"]
+    assert (out / "cmu_01_01_refine_in.bvh").is_file()
+    assert (out / "cmu_01_01_refine_out.bvh").is_file()
+    # 4 cm of injected penetration: down by at least 95 %; injected jitter smoothed.
+    assert r["after"]["penetration_max_mm"] <= 0.05 * r["before"]["penetration_max_mm"]
+    assert r["after"]["jitter_mm"] < 0.5 * r["before"]["jitter_mm"]
+    assert r["after"]["joint_limit_max_deg"] == pytest.approx(0.0, abs=1e-6)

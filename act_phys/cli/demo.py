@@ -227,6 +227,64 @@ def _demo_robot(
     return res
 
 
+#: Metrics the refine step compares before and after.
+_REFINE_METRICS = (
+    "penetration_max_mm",
+    "foot_skating_mm",
+    "floating_mm",
+    "self_penetration_max_mm",
+    "joint_limit_max_deg",
+    "jitter_mm",
+    "jerk",
+)
+
+
+def _num(x: float | None) -> str:
+    return "-" if x is None else f"{x:.2f}"
+
+
+def _demo_refine(out: Path, step: _Steps) -> dict[str, Any]:
+    """Corrupt the CMU capture with known artifacts, then repair it with refine."""
+    import act_phys
+    import mjcf
+    from act_phys.corrupt import inject
+    from retarget.refine import RefineOptions, refine
+
+    motion = act_phys.load(data_dir() / "cmu_01_01.bvh")[1:721:4].resample(30.0)
+    built = mjcf.build_for_motion(motion)
+    jm = built.joint_map
+    key = "cmu_01_01_refine"
+    with step(f"{key}: inject 4 cm of ground penetration (frames 40-100) and 2 cm jitter"):
+        q = jm.to_qpos(motion)
+        pen = inject(built.model, q, motion.fps, "penetrate", magnitude=0.04, frames=(40, 100))
+        jit = inject(built.model, pen.qpos, motion.fps, "jitter", magnitude=0.02, frames=(120, 170))
+        act_phys.save(jm.to_motion(jit.qpos, motion.fps, name="corrupted"), out / f"{key}_in.bvh")
+        print(f"   -> {key}_in.bvh")
+    with step(f"{key}: refine (trajectory optimisation with contact constraints)"):
+        res = refine(
+            built.model,
+            jit.qpos,
+            motion.fps,
+            joint_map=jm,
+            options=RefineOptions(progress=True),
+        )
+        act_phys.save(jm.to_motion(res.qpos, motion.fps, name="refined"), out / f"{key}_out.bvh")
+        res.report_after.to_json(out / f"{key}_report.json")
+        before, after = res.report_before.summary, res.report_after.summary
+        print(f"   {'metric':<26} {'corrupted':>10} {'refined':>10}")
+        for k in _REFINE_METRICS:
+            b, a = before.get(k), after.get(k)
+            print(f"   {k:<26} {_num(b):>10} {_num(a):>10}")
+        secs = res.solver.get("seconds", {})
+        print(f"   solver {res.solver.get('status')}; -> {key}_out.bvh, {key}_report.json")
+    return {
+        "before": {k: before.get(k) for k in _REFINE_METRICS},
+        "after": {k: after.get(k) for k in _REFINE_METRICS},
+        "solver_status": res.solver.get("status"),
+        "solver_seconds": secs,
+    }
+
+
 #: Summary metrics the demo keeps per clip.
 _HEADLINE = (
     "foot_skating_mm",
@@ -252,6 +310,7 @@ def run_demo(
     for file_name, clip, frames in DEMO_CLIPS:
         res = _demo_clip(out, data / file_name, clip, frames, step, render, (width, height))
         summary["clips"][res.pop("key")] = res
+    summary["refine"] = _demo_refine(out, step)
     summary["robots"] = {}
     for entry in DEMO_ROBOTS:
         res = _demo_robot(out, entry, step, render, (width, height))
