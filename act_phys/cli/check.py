@@ -23,8 +23,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from act_phys.cli._inputs import load_model, read_qpos_npz
 from act_phys.errors import FormatError, InputError
 
 __all__ = ["load_for_check", "register", "run"]
@@ -81,43 +80,6 @@ def _floor(text: str | None) -> float | str | None:
         raise InputError(f"--floor must be a height in m or 'auto', got {text!r}") from None
 
 
-def _read_qpos_npz(path: Path) -> tuple[np.ndarray, float | None] | None:
-    """(qpos, fps) from a plain npz with a ``qpos`` array, else None."""
-    if path.suffix.lower() != ".npz":
-        return None
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            if "qpos" not in z.files:
-                return None
-            q = np.asarray(z["qpos"], dtype=np.float64)
-            fps = float(z["fps"]) if "fps" in z.files else None
-    except (OSError, ValueError) as exc:
-        raise FormatError(f"cannot read npz: {exc}", path=path) from None
-    return q, fps
-
-
-def _load_model(path: Path) -> tuple[Any, Any]:
-    """(MjModel, JointMap | None) from a build folder or an MJCF file."""
-    import mujoco
-
-    xml = path / "model.xml" if path.is_dir() else path
-    if not xml.is_file():
-        raise FormatError(
-            "no model.xml in the model folder" if path.is_dir() else "no such file", path=xml
-        )
-    try:
-        model = mujoco.MjModel.from_xml_path(str(xml))
-    except ValueError as exc:
-        raise FormatError(f"MuJoCo cannot load the model: {exc}", path=xml) from None
-    jm = None
-    jm_path = xml.parent / "joint_map.json"
-    if jm_path.is_file():
-        from mjcf.joint_map import JointMap
-
-        jm = JointMap.load(jm_path)
-    return model, jm
-
-
 def load_for_check(args: argparse.Namespace) -> dict[str, Any]:
     """Resolve the command's inputs to ``act_phys.check`` keyword arguments."""
     from act_phys.io import detect_format, load, load_asset
@@ -126,12 +88,12 @@ def load_for_check(args: argparse.Namespace) -> dict[str, Any]:
     if not path.is_file():
         raise FormatError("no such file", path=path)
     source: dict[str, Any] = {"path": str(path)}
-    qp = _read_qpos_npz(path)
+    qp = read_qpos_npz(path)
     motion = None
     if qp is not None:
         if args.model is None:
             raise InputError(f"{path} holds a qpos array: give the model it runs on (--model)")
-        model, _ = _load_model(args.model)
+        model, _ = load_model(args.model)
         qpos, fps = qp
         fps = args.fps if args.fps is not None else fps
         if fps is None:
@@ -147,7 +109,7 @@ def load_for_check(args: argparse.Namespace) -> dict[str, Any]:
         source["clip"] = motion.name
         fps = motion.fps
         if args.model is not None:
-            model, jm = _load_model(args.model)
+            model, jm = load_model(args.model)
             if jm is None:
                 raise InputError(
                     f"{args.model} has no joint_map.json, so a motion file cannot be put on "

@@ -23,7 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from act_phys.errors import FormatError, InputError
+from act_phys.cli._inputs import motion_inputs
+from act_phys.errors import InputError
 
 __all__ = ["parse_frames", "register", "run"]
 
@@ -82,86 +83,6 @@ def _same(a: Path, b: Path) -> bool:
         return False
 
 
-def _load_model(path: Path) -> tuple[Any, Any]:
-    """(MjModel, JointMap | None) from a build folder or an MJCF file."""
-    import mujoco
-
-    xml = path / "model.xml" if path.is_dir() else path
-    if not xml.is_file():
-        raise FormatError(
-            "no model.xml in the model folder" if path.is_dir() else "no such file", path=xml
-        )
-    try:
-        model = mujoco.MjModel.from_xml_path(str(xml))
-    except ValueError as exc:
-        raise FormatError(f"MuJoCo cannot load the model: {exc}", path=xml) from None
-    jm = None
-    jm_path = xml.parent / "joint_map.json"
-    if jm_path.is_file():
-        from mjcf.joint_map import JointMap
-
-        jm = JointMap.load(jm_path)
-    return model, jm
-
-
-def _read_qpos_npz(path: Path) -> tuple[np.ndarray, float | None] | None:
-    if path.suffix.lower() != ".npz":
-        return None
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            if "qpos" not in z.files:
-                return None
-            q = np.asarray(z["qpos"], dtype=np.float64)
-            fps = float(z["fps"]) if "fps" in z.files else None
-    except (OSError, ValueError) as exc:
-        raise FormatError(f"cannot read npz: {exc}", path=path) from None
-    return q, fps
-
-
-def _inputs(args: argparse.Namespace) -> dict[str, Any]:
-    """model, qpos, fps, joint_map and the motion (None for a qpos input)."""
-    from act_phys.io import detect_format, load, load_asset
-
-    path: Path = args.path
-    if not path.is_file():
-        raise FormatError("no such file", path=path)
-    qp = _read_qpos_npz(path)
-    if qp is not None:
-        if args.model is None:
-            raise InputError(f"{path} holds a qpos array: give the model it runs on (--model)")
-        model, jm = _load_model(args.model)
-        qpos, fps = qp
-        fps = args.fps if args.fps is not None else fps
-        if fps is None:
-            raise InputError(f"{path} has no 'fps' array: give --fps")
-        return {"model": model, "qpos": qpos, "fps": fps, "joint_map": jm, "motion": None}
-    asset = None
-    if detect_format(path) == "gltf":
-        asset = load_asset(path)
-        motion = asset.clip(args.clip)
-    else:
-        motion = load(path, clip=args.clip)
-    if args.model is not None:
-        model, jm = _load_model(args.model)
-        if jm is None:
-            raise InputError(
-                f"{args.model} has no joint_map.json, so a motion file cannot be put on it; "
-                "pass a qpos .npz instead"
-            )
-    else:
-        from mjcf import build_for_motion
-
-        built = build_for_motion(motion, asset)
-        model, jm = built.model, built.joint_map
-    return {
-        "model": model,
-        "qpos": jm.to_qpos(motion),
-        "fps": motion.fps,
-        "joint_map": jm,
-        "motion": motion,
-    }
-
-
 def _floor(text: str | None, model: Any, qpos: np.ndarray, fps: float) -> float:
     """The floor height: 0, a number, or the check's robust estimate ('auto')."""
     if text is None:
@@ -197,7 +118,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("the output and the labels must be different files")
     if args.labels.suffix.lower() != ".json":
         raise InputError(f"labels must be a .json file, got {args.labels}")
-    kw = _inputs(args)
+    kw = motion_inputs(args.path, clip=args.clip, model_path=args.model, fps=args.fps)
+    kw.pop("asset")
     motion = kw["motion"]
     suffix = out.suffix.lower()
     if motion is None and suffix != ".npz":

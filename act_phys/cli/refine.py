@@ -28,7 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from act_phys.errors import FormatError, InputError
+from act_phys.cli._inputs import motion_inputs
+from act_phys.errors import InputError
 
 __all__ = ["register", "run"]
 
@@ -87,85 +88,6 @@ def _same(a: Path | None, b: Path) -> bool:
         return False
 
 
-def _load_model(path: Path) -> tuple[Any, Any]:
-    """(MjModel, JointMap | None) from a build folder or an MJCF file."""
-    import mujoco
-
-    xml = path / "model.xml" if path.is_dir() else path
-    if not xml.is_file():
-        raise FormatError(
-            "no model.xml in the model folder" if path.is_dir() else "no such file", path=xml
-        )
-    try:
-        model = mujoco.MjModel.from_xml_path(str(xml))
-    except ValueError as exc:
-        raise FormatError(f"MuJoCo cannot load the model: {exc}", path=xml) from None
-    jm = None
-    if (xml.parent / "joint_map.json").is_file():
-        from mjcf.joint_map import JointMap
-
-        jm = JointMap.load(xml.parent / "joint_map.json")
-    return model, jm
-
-
-def _read_qpos_npz(path: Path) -> tuple[np.ndarray, float | None] | None:
-    if path.suffix.lower() != ".npz":
-        return None
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            if "qpos" not in z.files:
-                return None
-            q = np.asarray(z["qpos"], dtype=np.float64)
-            fps = float(z["fps"]) if "fps" in z.files else None
-    except (OSError, ValueError) as exc:
-        raise FormatError(f"cannot read npz: {exc}", path=path) from None
-    return q, fps
-
-
-def _inputs(args: argparse.Namespace) -> dict[str, Any]:
-    """model, qpos, fps, joint_map and the motion (None for a qpos input)."""
-    from act_phys.io import detect_format, load, load_asset
-
-    path: Path = args.path
-    if not path.is_file():
-        raise FormatError("no such file", path=path)
-    qp = _read_qpos_npz(path)
-    if qp is not None:
-        if args.model is None:
-            raise InputError(f"{path} holds a qpos array: give the model it runs on (--model)")
-        model, jm = _load_model(args.model)
-        qpos, fps = qp
-        fps = args.fps if args.fps is not None else fps
-        if fps is None:
-            raise InputError(f"{path} has no 'fps' array: give --fps")
-        return {"model": model, "qpos": qpos, "fps": fps, "joint_map": jm, "motion": None}
-    asset = None
-    if detect_format(path) == "gltf":
-        asset = load_asset(path)
-        motion = asset.clip(args.clip)
-    else:
-        motion = load(path, clip=args.clip)
-    if args.model is not None:
-        model, jm = _load_model(args.model)
-        if jm is None:
-            raise InputError(
-                f"{args.model} has no joint_map.json, so a motion file cannot be put on it; "
-                "pass a qpos .npz instead"
-            )
-    else:
-        from mjcf import build_for_motion
-
-        built = build_for_motion(motion, asset)
-        model, jm = built.model, built.joint_map
-    return {
-        "model": model,
-        "qpos": jm.to_qpos(motion),
-        "fps": motion.fps,
-        "joint_map": jm,
-        "motion": motion,
-    }
-
-
 def _floor(text: str | None) -> float | str:
     if text is None:
         return 0.0
@@ -210,7 +132,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"-o must end in .bvh or .npz, got {out}")
     if args.window < 0 or (args.window and args.window < 8):
         raise InputError(f"--window must be 0 (one piece) or >= 8 frames, got {args.window}")
-    kw = _inputs(args)
+    kw = motion_inputs(args.path, clip=args.clip, model_path=args.model, fps=args.fps)
+    kw.pop("asset")
     if kw["motion"] is None and out.suffix.lower() == ".bvh":
         raise InputError("a qpos input is written as a qpos .npz; use -o OUT.npz")
     tracks = skin = None

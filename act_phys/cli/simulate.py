@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from act_phys.cli._inputs import load_model
 from act_phys.errors import FormatError, InputError
 
 __all__ = ["load_reference", "read_robot_motion", "register", "run"]
@@ -188,7 +189,7 @@ def load_reference(args: argparse.Namespace) -> dict[str, Any]:
             model = _load_robot(args.robot)
             source["robot"] = str(args.robot)
         elif args.model is not None:
-            model, _ = _load_model_folder(args.model)
+            model, _ = load_model(args.model)
             source["model"] = str(args.model)
         else:
             raise InputError(f"{path} holds a qpos array: give its model (--robot or --model)")
@@ -214,7 +215,7 @@ def load_reference(args: argparse.Namespace) -> dict[str, Any]:
         source["clip"] = motion.name
         fps = motion.fps
         if args.model is not None:
-            model, jm = _load_model_folder(args.model)
+            model, jm = load_model(args.model)
             if jm is None:
                 raise InputError(f"{args.model} has no joint_map.json to put the motion on")
             source["model"] = str(args.model)
@@ -229,25 +230,6 @@ def load_reference(args: argparse.Namespace) -> dict[str, Any]:
     if args.frames is not None:
         source["frames"] = args.frames
     return {"model": model, "qpos": np.asarray(qpos)[sl], "fps": float(fps), "source": source}
-
-
-def _load_model_folder(path: Path) -> tuple[Any, Any]:
-    """(MjModel, JointMap | None) of a folder written by ``act-phys build``."""
-    import mujoco
-
-    xml = path / "model.xml" if path.is_dir() else path
-    if not xml.is_file():
-        raise FormatError("no model.xml in the model folder", path=xml)
-    try:
-        model = mujoco.MjSpec.from_file(str(xml)).compile()
-    except ValueError as exc:
-        raise FormatError(f"MuJoCo cannot load the model: {exc}", path=xml) from None
-    jm = None
-    if (xml.parent / "joint_map.json").is_file():
-        from mjcf.joint_map import JointMap
-
-        jm = JointMap.load(xml.parent / "joint_map.json")
-    return model, jm
 
 
 def run(args: argparse.Namespace) -> int:
