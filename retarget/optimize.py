@@ -915,8 +915,9 @@ class SolverOptions:
         double precision.
     inner_iterations, inner_tol : multiplier updates per linearisation, and the
         working-set violation (tolerance units) at which they stop.
-    activation : inequalities within this many tolerance units of their bound join
-        the working set.
+    activation : satisfied inequalities within this many tolerance units of their
+        bound join the working set at a linearisation (with those active at the last
+        one); violated ones join only if the step leaves them violated.
     ftol : relative merit decrease below which (with constraints met) the solve stops.
     ctol : constraint violation in tolerance units that counts as met.
     max_backtracks : step halvings before a step is given up.
@@ -1123,13 +1124,20 @@ class _Solver:
             rows = con.linearize(fr)
             if len(rows) and np.any(self.fixed):
                 rows = rows.select(~self.fixed[rows.frame])
-            lam = self.mult.get(i, rows.ids) if self.o.warm_multipliers else np.zeros(len(rows))
+            prev = self.mult.get(i, rows.ids)
+            lam = prev if self.o.warm_multipliers else np.zeros(len(rows))
             c = rows.value / con.scale
             if con.equality:
                 work = np.ones(len(rows), bool)
             else:
                 act = self.o.activation if con.activation is None else con.activation
-                work = (c < act) | (lam > 0)
+                # Rows at or just inside their bound, and rows active at the last
+                # linearisation. Not the rows violated here: the free step usually
+                # clears them (a lowered body comes back up with its tracks), and in
+                # the working set their curvature would pin each one at its bound, as
+                # an equality, and contort the body to hold them all; those the step
+                # leaves violated join it at once (``expand_tol``).
+                work = ((c >= 0) & (c < act)) | (prev > 0)
             groups.append(_Group(con, rows, lam, work))
         self.timing["linearize"] += time.perf_counter() - t0
         return ne, f, groups

@@ -15,8 +15,8 @@ from act_phys.errors import InputError
 from act_phys.tracks import SkinPrior, Tracks
 from retarget.constraints import GeometryPoints, JointLimits
 from retarget.kinematics import PointSet
-from retarget.optimize import Sweep, Tangent
-from retarget.refine import Keypoints, RefineOptions, refine
+from retarget.optimize import Sweep, Tangent, solve
+from retarget.refine import Keypoints, RefineOptions, build_problem, refine
 
 FPS = 30.0
 QUIET = RefineOptions(reports=False, window=None)
@@ -122,7 +122,16 @@ def test_windows_agree_with_one_window():
     one = refine(m, q, FPS, options=QUIET)
     win = refine(m, q, FPS, options=RefineOptions(reports=False, window=16, overlap=6))
     assert win.solver["windows"] >= 3
-    diff = np.abs(Tangent(m).difference(one.qpos, win.qpos))
+    # The problem is not convex (the contact height follows whichever geometry point is
+    # lowest), so the two may settle in different minima; what must hold is that the
+    # stitched clip is as good a solution of the whole-clip problem: no higher
+    # objective, and a whole-clip solve started from it stays there.
+    f_one = sum(one.objective_after.values())
+    f_win = sum(win.objective_after.values())
+    assert f_win <= 1.01 * f_one
+    problem, _ = build_problem(m, q, FPS, options=QUIET)
+    again = solve(problem, win.qpos)
+    diff = np.abs(Tangent(m).difference(again.qpos, win.qpos))
     assert diff.max() < 2e-3  # rad or m
     assert _lowest(m, win.qpos) >= -1e-4
     # No seam: the jerk at the window joins is no larger than elsewhere.
