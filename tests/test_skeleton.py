@@ -77,7 +77,7 @@ def test_from_unsorted_errors_name_joint(names, parents, match):
 def test_constructor_errors():
     with pytest.raises(SkeletonError, match="no joints"):
         Skeleton((), np.zeros(0, int), np.zeros((0, 3)))
-    with pytest.raises(SkeletonError, match="'b'.*not finite"):
+    with pytest.raises(SkeletonError, match=r"'b'.*not finite"):
         Skeleton(("a", "b"), np.array([-1, 0]), np.array([[0, 0, 0], [np.nan, 0, 0]]))
     with pytest.raises(SkeletonError, match="forest"):
         Skeleton(("a", "b"), np.array([-1, -1]), np.zeros((2, 3)))
