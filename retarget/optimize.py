@@ -1113,12 +1113,17 @@ class _Solver:
         return total
 
     # ----------------------------------------------------------------- one linearisation
-    def linearize(self, fr: Frames) -> tuple[NormalEquations, float, list[_Group]]:
+    def linearize(
+        self, fr: Frames, terms: bool = True
+    ) -> tuple[NormalEquations | None, float, list[_Group]]:
+        """The Gauss–Newton system (None when ``terms`` is False: constraint rows only,
+        for a violation check) and the constraint groups at ``fr``."""
         t0 = time.perf_counter()
-        ne = NormalEquations(self.T, self.tree)
+        ne = NormalEquations(self.T, self.tree) if terms else None
         f = 0.0
-        for term in self.p.terms:
-            f += float(term.linearize(fr, ne))
+        if ne is not None:
+            for term in self.p.terms:
+                f += float(term.linearize(fr, ne))
         groups = []
         for i, con in enumerate(self.p.constraints):
             rows = con.linearize(fr)
@@ -1354,9 +1359,12 @@ class _Solver:
         history: list[dict[str, float]] = []
         status = "max_iterations"
         iterations = 0
+        check: list[_Group] | None = None  # constraint rows at fr, from the last test
         for _ in range(self.o.max_iterations + self.o.polish_iterations):
             iterations += 1
+            check = None
             ne, f, groups = self.linearize(fr)
+            assert ne is not None
             self._check_finite(f, groups)
             if iterations > self.o.max_iterations and self._violation(groups, None) < self.o.ctol:
                 break  # polishing is only for constraints still violated
@@ -1411,12 +1419,14 @@ class _Solver:
             fr = self.frames(q, jac=True)
             rel = (merit0 - merit1) / max(abs(merit0), 1e-12)
             if rel < self.o.ftol:
-                _, _, g_new = self.linearize(fr)
-                if self._violation(g_new, None) < self.o.ctol:
+                # Constraint rows only: the terms' linearisation is the costly part,
+                # and not needed if this is the end.
+                check = self.linearize(fr, terms=False)[2]
+                if self._violation(check, None) < self.o.ctol:
                     status = "converged"
                     break
         # Final report at the returned iterate.
-        _, _, groups = self.linearize(fr)
+        groups = check if check is not None else self.linearize(fr, terms=False)[2]
         violation = {}
         for g in groups:
             v = g.rows.value
