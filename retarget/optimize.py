@@ -918,7 +918,8 @@ class SolverOptions:
     activation : satisfied inequalities within this many tolerance units of their
         bound join the working set at a linearisation (with those active at the last
         one); violated ones join only if the step leaves them violated.
-    ftol : relative merit decrease below which (with constraints met) the solve stops.
+    ftol : relative decrease of the merit, or relative change of the objective, below
+        which (with constraints met) the solve stops.
     ctol : constraint violation in tolerance units that counts as met.
     max_backtracks : step halvings before a step is given up.
     max_expansions : working-set expansions (each one re-factorisation) per iteration.
@@ -1418,7 +1419,10 @@ class _Solver:
             q = q_try
             fr = self.frames(q, jac=True)
             rel = (merit0 - merit1) / max(abs(merit0), 1e-12)
-            if rel < self.o.ftol:
+            # Or the objective barely moved: the merit's decrease is then the
+            # constraints being met, which the violation test below judges.
+            rel_f = abs(f_try - f) / max(abs(f), 1e-12)
+            if min(rel, rel_f) < self.o.ftol:
                 # Constraint rows only: the terms' linearisation is the costly part,
                 # and not needed if this is the end.
                 check = self.linearize(fr, terms=False)[2]
