@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import copy
 import itertools
+import threading
 from dataclasses import dataclass, field, replace
 
 import mujoco
@@ -883,7 +884,17 @@ class SelfCollision(Constraint):
         self.model = model
         self.margin, self.clearance, self.scale = float(margin), float(clearance), float(scale)
         self.cmodel = collision_model(model, self.margin)
-        self.cdata = mujoco.MjData(self.cmodel)
+        # One MjData per thread: windows of a clip are solved in threads
+        # (retarget.windows) and share this constraint.
+        self._local = threading.local()
+
+    @property
+    def cdata(self) -> mujoco.MjData:
+        """This thread's MjData of :attr:`cmodel`."""
+        d = getattr(self._local, "data", None)
+        if d is None:
+            d = self._local.data = mujoco.MjData(self.cmodel)
+        return d
 
     def slice(self, start: int, stop: int) -> SelfCollision:
         return self

@@ -65,6 +65,7 @@ from __future__ import annotations
 
 import abc
 import os
+import threading
 import time
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -119,8 +120,26 @@ def blas_threads(n: int = 1) -> Iterator[None]:
     """
     from threadpoolctl import threadpool_limits
 
-    with threadpool_limits(limits=int(n), user_api="blas"):
+    # Windows are solved in threads: the first to enter sets the limit and the last to
+    # leave restores it (two overlapping threadpool_limits would restore each other's
+    # values in the wrong order and leave the process limited).
+    with _BLAS_LOCK:
+        if _BLAS_DEPTH[0] == 0:
+            _BLAS_LIMIT[0] = threadpool_limits(limits=int(n), user_api="blas")
+        _BLAS_DEPTH[0] += 1
+    try:
         yield
+    finally:
+        with _BLAS_LOCK:
+            _BLAS_DEPTH[0] -= 1
+            if _BLAS_DEPTH[0] == 0 and _BLAS_LIMIT[0] is not None:
+                _BLAS_LIMIT[0].restore_original_limits()
+                _BLAS_LIMIT[0] = None
+
+
+_BLAS_LOCK = threading.Lock()
+_BLAS_DEPTH = [0]
+_BLAS_LIMIT: list[Any] = [None]
 
 
 # =========================================================================== SO(3) helpers

@@ -123,7 +123,9 @@ class RefineOptions:
         linear algebra is cubic in the free dofs), while any other slide joint (a
         robot's prismatic joint) is optimised. True/False: all slides or none.
         ``window``/``overlap`` (frames; window None: one piece), ``solver``
-        (:class:`SolverOptions`), ``reports`` (run the checks before and after),
+        (:class:`SolverOptions`), ``workers`` (chains of windows solved at once in
+        threads; None: one per core, at most 2), ``reports`` (run the checks before
+        and after),
         ``scale`` (m; default the model's), ``progress`` (tqdm over windows).
     """
 
@@ -148,6 +150,7 @@ class RefineOptions:
     optimize_slides: bool | None = None
     window: int | None = 64
     overlap: int = 16
+    workers: int | None = None
     solver: SolverOptions = field(default_factory=SolverOptions)
     reports: bool = True
     scale: float | None = None
@@ -179,6 +182,10 @@ class RefineOptions:
         if self.window is not None and (not isinstance(self.window, int) or self.window < 8):
             raise InputError(
                 f"RefineOptions.window must be an int >= 8 or None, got {self.window!r}"
+            )
+        if self.workers is not None and (not isinstance(self.workers, int) or self.workers < 1):
+            raise InputError(
+                f"RefineOptions.workers must be an int >= 1 or None, got {self.workers!r}"
             )
         if self.window is not None and not 2 < self.overlap < self.window // 2 + 1:
             raise InputError(
@@ -662,6 +669,7 @@ def refine(
         overlap=opt.overlap,
         options=opt.solver,
         progress=progress,
+        workers=opt.workers,
     )
     passes.append(sol)
     if bar is not None:

@@ -12,21 +12,42 @@ the end of the previous window, so neither position nor velocity jumps.
 
 The cost per frame stays flat as the clip grows: each window costs the same and the
 number of windows grows linearly (``≈ T / (window − overlap)``).
+
+On a machine with two cores the windows are split into two contiguous chains solved
+at the same time in threads (NumPy, LAPACK and MuJoCo release the GIL in the dense
+work). The second chain's first window starts from the input, as the clip's first
+does, and is blended with the first chain's last window over their overlap like any
+other seam; each chain's solution satisfies the constraints on its frames, and so
+does their blend to the constraints' tolerance.
 """
 
 from __future__ import annotations
 
+import os
+import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from act_phys.errors import InputError
-from retarget.optimize import Problem, Solution, SolverOptions, Sweep, Tangent, solve
+from retarget.optimize import (
+    Problem,
+    Solution,
+    SolverOptions,
+    Sweep,
+    Tangent,
+    blas_threads,
+    solve,
+)
 
-__all__ = ["blend_weights", "solve_windows", "window_bounds"]
+__all__ = ["blend_weights", "chains", "solve_windows", "window_bounds"]
+
+Array = NDArray[np.float64]
 
 
 def window_bounds(T: int, window: int, overlap: int) -> list[tuple[int, int]]:
@@ -56,6 +77,53 @@ def blend_weights(n: int) -> NDArray[np.float64]:
     return x * x * (3.0 - 2.0 * x)
 
 
+def chains(n_windows: int, workers: int) -> list[range]:
+    """Window indices of each of ``workers`` contiguous chains (at most one per window)."""
+    k = max(1, min(int(workers), n_windows))
+    edges = np.linspace(0, n_windows, k + 1).round().astype(int)
+    return [range(int(edges[i]), int(edges[i + 1])) for i in range(k)]
+
+
+def _blend_into(tan: Tangent, q: Array, lo: int, hi: int, new: Array) -> None:
+    """``q[lo:hi]`` ← the smoothstep blend from ``q`` (old) to ``new`` (hi − lo frames)."""
+    n = hi - lo
+    if n > 0:
+        w = blend_weights(n)[:, None]
+        old = q[lo:hi]
+        q[lo:hi] = tan.integrate(old, w * tan.difference(old, new))
+
+
+def _run_chain(
+    problem: Problem,
+    q: Array,
+    bounds: list[tuple[int, int]],
+    boundary: int,
+    options: SolverOptions | None,
+    done: Callable[[], None],
+) -> tuple[list[Solution], Array]:
+    """Solve ``bounds`` in sequence on ``q`` (modified: the chain's stitched frames)."""
+    tan = Tangent(problem.model)
+    sols = []
+    prev_end = bounds[0][0]
+    for i, (a, e) in enumerate(bounds):
+        fixed = problem.fixed[a:e].copy()  # type: ignore[index]
+        if i > 0:
+            fixed[:boundary] = True
+        sub = problem.slice(a, e, qpos=problem.qpos[a:e], fixed=fixed)
+        sol = solve(sub, q[a:e], options)
+        new = sol.qpos
+        if i == 0:
+            q[a:e] = new
+        else:
+            lo = a + boundary
+            _blend_into(tan, q, lo, prev_end, new[boundary : prev_end - a])
+            q[prev_end:e] = new[prev_end - a :]
+        prev_end = e
+        sols.append(sol)
+        done()
+    return sols, q
+
+
 def solve_windows(
     problem: Problem,
     init: ArrayLike | None = None,
@@ -65,6 +133,7 @@ def solve_windows(
     boundary: int = 2,
     options: SolverOptions | None = None,
     progress: Callable[[int, int], Any] | None = None,
+    workers: int | None = None,
 ) -> Solution:
     """Solve ``problem`` window by window (see the module docstring).
 
@@ -73,17 +142,22 @@ def solve_windows(
     problem : Problem on the whole clip
     init : (T, nq) starting trajectory (default ``problem.qpos``)
     window, overlap : frames; ``window=None`` solves the clip in one piece
-    boundary : frames at the start of every window after the first held at the previous
-        solution (2 carry position and velocity into the window)
+    boundary : frames at the start of every window after the first of its chain held at
+        the previous solution (2 carry position and velocity into the window)
     options : SolverOptions
     progress : called as ``progress(done, total)`` after each window
+    workers : chains of windows solved at the same time, in threads (None: one per
+        core, at most 2). Chain ``c`` takes the ``c``-th contiguous share of the
+        windows; its first window starts from the input, like the clip's first, and
+        is blended with the previous chain's last over their overlap.
 
     Returns
     -------
     Solution
-        ``stats`` sums the windows' timings; ``stats["windows"]`` is their count;
-        ``history`` concatenates the windows' histories (each record has its ``window``);
-        ``objective``/``violation`` are evaluated on the stitched clip.
+        ``stats`` sums the windows' timings; ``stats["windows"]`` is their count and
+        ``stats["chains"]`` the chains'; ``stats["seconds"]`` is wall time;
+        ``history`` concatenates the windows' histories (each record has its
+        ``window``); ``objective``/``violation`` are evaluated on the stitched clip.
     """
     T = problem.num_frames
     q = problem.qpos.copy() if init is None else np.array(init, dtype=np.float64)
@@ -96,57 +170,75 @@ def solve_windows(
             progress(1, 1)
         stats = dict(sol.stats)
         stats["windows"] = 1.0
+        stats["chains"] = 1.0
         return Solution(
             sol.qpos, sol.status, sol.iterations, sol.objective, sol.violation, sol.history, stats
         )
     if not 0 <= boundary < overlap:
         raise InputError(f"boundary must be in [0, overlap), got {boundary}")
+    if workers is None:
+        workers = min(2, os.cpu_count() or 1)
+    if int(workers) < 1:
+        raise InputError(f"workers must be >= 1, got {workers}")
     bounds = window_bounds(T, window, overlap)
+    groups = chains(len(bounds), int(workers))
+    lock = threading.Lock()
+    count = [0]
+
+    def done() -> None:
+        with lock:
+            count[0] += 1
+            if progress is not None:
+                progress(count[0], len(bounds))
+
+    opts = options if options is not None else SolverOptions()
+    if len(groups) > 1:
+        # One MuJoCo thread per chain: the chains are the parallelism.
+        opts = replace(opts, threads=1)
+    jobs = [(q.copy(), [bounds[i] for i in g]) for g in groups]
+    with blas_threads(1):
+        if len(groups) == 1:
+            results = [_run_chain(problem, jobs[0][0], jobs[0][1], boundary, opts, done)]
+        else:
+            with ThreadPoolExecutor(len(groups)) as pool:
+                futs = [
+                    pool.submit(_run_chain, problem, qc, bs, boundary, opts, done)
+                    for qc, bs in jobs
+                ]
+                results = [f.result() for f in futs]
     tan = Tangent(problem.model)
+    sols: list[Solution] = []
+    prev_end = 0
+    for (qc, bs), (chain_sols, _) in zip(jobs, results, strict=True):
+        a, e = bs[0][0], bs[-1][1]
+        if prev_end == 0:
+            q[a:e] = qc[a:e]
+        else:
+            _blend_into(tan, q, a, prev_end, qc[a:prev_end])
+            q[prev_end:e] = qc[prev_end:e]
+        prev_end = e
+        sols.extend(chain_sols)
     stats: dict[str, float] = {}
     history: list[dict[str, float]] = []
-    statuses: list[str] = []
-    iterations = 0
-    prev_end = 0
-    for i, (a, e) in enumerate(bounds):
-        fixed = problem.fixed[a:e].copy()  # type: ignore[index]
-        if i > 0:
-            fixed[:boundary] = True
-        sub = problem.slice(a, e, qpos=problem.qpos[a:e], fixed=fixed)
-        sol = solve(sub, q[a:e], options)
-        new = sol.qpos
-        if i == 0:
-            q[a:e] = new
-        else:
-            n_blend = prev_end - (a + boundary)
-            lo = a + boundary
-            if n_blend > 0:
-                w = blend_weights(n_blend)[:, None]
-                old = q[lo:prev_end]
-                q[lo:prev_end] = tan.integrate(
-                    old, w * tan.difference(old, new[boundary : boundary + n_blend])
-                )
-            q[prev_end:e] = new[prev_end - a :]
-        prev_end = e
-        iterations += sol.iterations
-        statuses.append(sol.status)
+    for i, sol in enumerate(sols):
         for k, v in sol.stats.items():
             stats[k] = stats.get(k, 0.0) + float(v)
         history.extend({**h, "window": float(i)} for h in sol.history)
-        if progress is not None:
-            progress(i + 1, len(bounds))
     # Limits hold exactly after the blend too.
     for c in problem.constraints:
         q = c.project(q)
     objective, violation = evaluate(problem, q)
     stats["windows"] = float(len(bounds))
+    stats["chains"] = float(len(groups))
     stats["frames"] = float(T)
     stats["seconds"] = time.perf_counter() - t_start
+    statuses = [s.status for s in sols]
     status = (
         "converged"
         if all(s == "converged" for s in statuses)
         else next(s for s in statuses if s != "converged")
     )
+    iterations = int(sum(s.iterations for s in sols))
     return Solution(q, status, iterations, objective, violation, history, stats)
 
 

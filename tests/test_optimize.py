@@ -10,6 +10,8 @@ closed-form solution.
 from __future__ import annotations
 
 import itertools
+import threading
+import time
 
 import mujoco
 import numpy as np
@@ -31,6 +33,7 @@ from retarget.optimize import (
     Tangent,
     Term,
     TreeStructure,
+    blas_threads,
     jl_inv,
     jr_inv,
     solve,
@@ -44,7 +47,7 @@ from retarget.terms import (
     huber,
     smoothness_sigma,
 )
-from retarget.windows import blend_weights, window_bounds
+from retarget.windows import blend_weights, chains, window_bounds
 
 RNG = np.random.default_rng(0)
 
@@ -316,6 +319,35 @@ def test_window_bounds_cover_and_overlap():
             assert e0 - a1 >= 16
     w = blend_weights(8)
     assert np.all(np.diff(w) > 0) and 0 < w[0] < 0.1 and 0.9 < w[-1] < 1
+
+
+def test_chains_partition_the_windows():
+    for n in (1, 2, 3, 5, 21):
+        for k in (1, 2, 3):
+            cs = chains(n, k)
+            assert len(cs) == min(n, k)
+            assert [i for c in cs for i in c] == list(range(n))
+            assert max(len(c) for c in cs) - min(len(c) for c in cs) <= 1
+
+
+def test_blas_limit_is_restored_after_overlapping_solves():
+    from concurrent.futures import ThreadPoolExecutor
+
+    from threadpoolctl import threadpool_info
+
+    before = [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+    gate = threading.Barrier(2)
+
+    def hold() -> None:
+        with blas_threads(1):
+            gate.wait()  # both inside at once
+            time.sleep(0.01)
+
+    with ThreadPoolExecutor(2) as pool:
+        for f in [pool.submit(hold) for _ in range(2)]:
+            f.result()
+    after = [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+    assert after == before
 
 
 def test_bad_input_and_solver_failure():

@@ -120,27 +120,31 @@ def test_windows_agree_with_one_window():
     knee = m.joint("knee_r").qposadr[0]
     q[:, knee] += 0.2 * np.sin(np.linspace(0, 2 * np.pi, T))
     one = refine(m, q, FPS, options=QUIET)
-    win = refine(m, q, FPS, options=RefineOptions(reports=False, window=16, overlap=6))
-    assert win.solver["windows"] >= 3
-    # The problem is not convex (the contact height follows whichever geometry point is
-    # lowest), so the two may settle in different minima; what must hold is that the
-    # stitched clip is as good a solution of the whole-clip problem: no higher
-    # objective, and a whole-clip solve started from it stays there.
     f_one = sum(one.objective_after.values())
-    f_win = sum(win.objective_after.values())
-    assert f_win <= 1.01 * f_one
+    jerk_one = np.abs(np.diff(np.diff(one.qpos[:, 7:], axis=0), n=2, axis=0)).max()
     problem, _ = build_problem(m, q, FPS, options=QUIET)
-    again = solve(problem, win.qpos)
-    diff = np.abs(Tangent(m).difference(again.qpos, win.qpos))
-    assert diff.max() < 2e-3  # rad or m
-    assert _lowest(m, win.qpos) >= -1e-4
-    # No seam: the jerk at the window joins is no larger than elsewhere.
-    v = np.diff(win.qpos[:, 7:], axis=0)
-    jerk = np.abs(np.diff(v, n=2, axis=0)).max(axis=1)
-    assert (
-        jerk.max()
-        <= 1.5 * np.abs(np.diff(np.diff(one.qpos[:, 7:], axis=0), n=2, axis=0)).max() + 1e-4
-    )
+    # Windows in one sequence, and in two chains solved at once in threads (the
+    # default on two cores).
+    for workers, n_chains in ((1, 1), (None, 2)):
+        win = refine(
+            m, q, FPS, options=RefineOptions(reports=False, window=16, overlap=6, workers=workers)
+        )
+        assert win.solver["windows"] >= 3
+        assert win.solver["chains"] == n_chains
+        # The problem is not convex (the contact height follows whichever geometry
+        # point is lowest), so windows and one piece may settle in different minima;
+        # what must hold is that the stitched clip is as good a solution of the
+        # whole-clip problem: no higher objective, and a whole-clip solve started from
+        # it stays there.
+        assert sum(win.objective_after.values()) <= 1.01 * f_one
+        again = solve(problem, win.qpos)
+        diff = np.abs(Tangent(m).difference(again.qpos, win.qpos))
+        assert diff.max() < 2e-3  # rad or m
+        assert _lowest(m, win.qpos) >= -1e-4
+        # No seam: the jerk at the window joins is no larger than elsewhere.
+        v = np.diff(win.qpos[:, 7:], axis=0)
+        jerk = np.abs(np.diff(v, n=2, axis=0)).max(axis=1)
+        assert jerk.max() <= 1.5 * jerk_one + 1e-4
 
 
 def test_keypoint_targets_are_followed():
