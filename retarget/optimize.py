@@ -681,6 +681,27 @@ class BandedSystem:
             x[t] = w[t] - dsymv(1.0, P[t], r, lower=1)
         return x
 
+    def solve_many(self, rhs: Array) -> Array:
+        """(T, nv, k) solutions of ``H X = rhs`` for k right-hand sides at once."""
+        T = self.T
+        P, Bh, b2 = self.P, self.Bh, self.b2
+        z = np.array(rhs, dtype=np.float64)
+        w = np.empty_like(z)
+        for t in range(T):
+            w[t] = dsymm(1.0, P[t], z[t], lower=1)
+            if t + 1 < T:
+                z[t + 1] -= Bh[t + 1] @ w[t]
+            if t + 2 < T:
+                z[t + 2] -= b2[t + 2][:, None] * w[t]
+        x = np.empty_like(z)
+        x[T - 1] = w[T - 1]
+        for t in range(T - 2, -1, -1):
+            r = Bh[t + 1].T @ x[t + 1]
+            if t + 2 < T:
+                r += b2[t + 2][:, None] * x[t + 2]
+            x[t] = w[t] - dsymm(1.0, P[t], r, lower=1)
+        return x
+
     @staticmethod
     def matvec(A: Array, b1: Array, b2: Array, x: Array) -> Array:
         """``H x`` for unfactorised blocks ``A``, ``b1``, ``b2``."""
@@ -690,6 +711,53 @@ class BandedSystem:
         y[2:] += b2[2:] * x[:-2]
         y[:-2] += b2[2:] * x[2:]
         return y
+
+
+class UpdatedSystem:
+    """``H + μ Σ_i u_i u_iᵀ`` solved through a factorised ``H`` (Woodbury identity).
+
+    Each ``u_i`` lives in one frame: ``u_i = e_{frame_i} ⊗ rows_i``. Solving costs one
+    solve with ``H`` and a (k × k) one; setting up costs one k-column solve, much less
+    than re-factorising ``H`` while k is well below ``nv``.
+
+    Parameters
+    ----------
+    base : BandedSystem (or UpdatedSystem) of ``H``
+    frame : (k,) int, rows : (k, nv), mu : float
+    """
+
+    def __init__(self, base: BandedSystem | UpdatedSystem, frame: NDArray, rows: Array, mu: float):
+        T, nv = base.T, base.nv
+        k = len(frame)
+        self.T, self.nv, self.base = T, nv, base
+        self.frame, self.rows = np.asarray(frame, dtype=np.int64), np.asarray(rows)
+        R = np.zeros((T, nv, k))
+        R[self.frame, :, np.arange(k)] = self.rows
+        self.Z = base.solve_many(R)  # H⁻¹ U
+        G = np.einsum("in,ink->ik", self.rows, self.Z[self.frame])  # Uᵀ H⁻¹ U
+        G[np.diag_indices(k)] += 1.0 / mu
+        L, info = dpotrf(G, lower=1, clean=1)
+        if info != 0:
+            raise _NotPositiveDefinite(-1)
+        self.L = L
+
+    def _small(self, w: Array) -> Array:
+        from scipy.linalg.lapack import dpotrs
+
+        s, info = dpotrs(self.L, w, lower=1)
+        if info != 0:
+            raise _NotPositiveDefinite(-1)
+        return s
+
+    def solve(self, rhs: Array) -> Array:
+        y = self.base.solve(rhs)
+        w = np.einsum("in,in->i", self.rows, y[self.frame])
+        return y - self.Z @ self._small(w)
+
+    def solve_many(self, rhs: Array) -> Array:
+        y = self.base.solve_many(rhs)
+        w = np.einsum("in,ink->ik", self.rows, y[self.frame])
+        return y - self.Z @ self._small(w)
 
 
 # =========================================================================== rows
@@ -941,7 +1009,8 @@ class SolverOptions:
         which (with constraints met) the solve stops.
     ctol : constraint violation in tolerance units that counts as met.
     max_backtracks : step halvings before a step is given up.
-    max_expansions : working-set expansions (each one re-factorisation) per iteration.
+    max_expansions : working-set expansions per iteration (each a low-rank update of the
+        factorisation, or a re-factorisation when more than nv/4 rows join).
     expand_tol : violation (tolerance units) of a row outside the working set that makes
         it join at once; smaller violations wait for the next linearisation.
     warm_multipliers : start each linearisation from the previous multipliers. Off by
@@ -961,7 +1030,7 @@ class SolverOptions:
     polish_iterations: int = 4
     penalty: float = 1e3
     inner_iterations: int = 8
-    inner_tol: float = 1e-3
+    inner_tol: float = 1e-2
     activation: float = 0.5
     ftol: float = 1e-3
     ctol: float = 0.5
@@ -1278,6 +1347,31 @@ class _Solver:
                 damping = max(damping * 1e3, 1e-6 * scale)
         raise SolverError("the Gauss–Newton Hessian is not positive definite", status="indefinite")
 
+    def _update(
+        self,
+        system: BandedSystem | UpdatedSystem,
+        M: Array,
+        B1: Array,
+        B2: Array,
+        frames: list[NDArray],
+        rows: list[Array],
+        mu: float,
+    ) -> BandedSystem | UpdatedSystem:
+        """The system after rows joined the working set (``M`` already holds them): a
+        low-rank update of the factorisation while the rows are few, else a new one."""
+        t = np.concatenate(frames)
+        a = np.concatenate(rows)
+        if 0 < len(t) <= max(1, M.shape[1] // 4):
+            t0 = time.perf_counter()
+            try:
+                out = UpdatedSystem(system, t, a, mu)
+                self.counts["low_rank_updates"] = self.counts.get("low_rank_updates", 0) + 1
+                self.timing["factor"] += time.perf_counter() - t0
+                return out
+            except _NotPositiveDefinite:
+                pass
+        return self.factor(M.copy(), B1, B2)
+
     def step(
         self, fr: Frames, groups: list[_Group], ne: NormalEquations
     ) -> tuple[Array, dict[str, float]]:
@@ -1288,7 +1382,8 @@ class _Solver:
         ``M = H₀ + μ Σ_ws â âᵀ`` (it bounds the AL Hessian as long as every active row is
         in the working set), each followed by a multiplier update, until the rows'
         violation is below ``inner_tol``. Rows outside the working set that the step
-        violates join it once (rank-one updates and one re-factorisation)."""
+        violates join it once (rank-one updates of M, solved through the factorisation
+        by the Woodbury identity while they are few: :class:`UpdatedSystem`)."""
         t0 = time.perf_counter()
         self._cdof = fr.cdof  # type: ignore[assignment]
         free = np.flatnonzero(~self.p.frozen)  # type: ignore[operator]
@@ -1334,6 +1429,8 @@ class _Solver:
             # Inequalities the step makes active join the working set: rank-one updates
             # of M and one more factorisation (at most max_expansions times).
             added = False
+            new_frames: list[NDArray] = []
+            new_rows: list[Array] = []
             if expansions < self.o.max_expansions:
                 for grp, c in zip(groups, cs, strict=True):
                     if grp.con.equality or not len(c):
@@ -1345,6 +1442,9 @@ class _Solver:
                     if not np.any(new):
                         continue
                     self._add_rows_outer(M, grp, new, free, mu)
+                    t_new, a_new = self._rows_matrix(grp, new)
+                    new_frames.append(t_new)
+                    new_rows.append(a_new[:, free])
                     grp.work |= new
                     added = True
                     key = f"expanded_{grp.con.name}"
@@ -1352,8 +1452,9 @@ class _Solver:
             if added:
                 expansions += 1
                 _fixed_mask_system(M, B1, B2, np.zeros_like(g0), fixed)
-                system = self.factor(M.copy(), B1, B2)
-                info["factorizations"] += 1
+                system = self._update(system, M, B1, B2, new_frames, new_rows, mu)
+                if isinstance(system, BandedSystem):
+                    info["factorizations"] += 1
                 continue
             if worst < self.o.inner_tol:
                 break

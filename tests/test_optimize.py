@@ -33,6 +33,7 @@ from retarget.optimize import (
     Tangent,
     Term,
     TreeStructure,
+    UpdatedSystem,
     blas_threads,
     jl_inv,
     jr_inv,
@@ -120,6 +121,29 @@ def test_banded_system_matches_dense_solve():
     x = BandedSystem(A.copy(), b1, b2).solve(rhs)
     assert np.abs(x - np.linalg.solve(H, rhs.ravel()).reshape(T, nv)).max() < 1e-10
     assert np.abs(BandedSystem.matvec(A, b1, b2, x) - rhs).max() < 1e-10
+    base = BandedSystem(A.copy(), b1, b2)
+    R = RNG.normal(size=(T, nv, 3))
+    X = base.solve_many(R)
+    for j in range(3):
+        assert (
+            np.abs(X[..., j] - np.linalg.solve(H, R[..., j].ravel()).reshape(T, nv)).max() < 1e-10
+        )
+    # Rows joining the working set: rank-k updates solved through the old factorisation
+    # (twice nested) equal the dense solve of the updated matrix.
+    mu = 1e3
+    sys_, Hu = base, H.copy()
+    for k in (2, 3):
+        frames = RNG.integers(0, T, k)
+        rows = RNG.normal(size=(k, nv))
+        sys_ = UpdatedSystem(sys_, frames, rows, mu)
+        for f, a in zip(frames, rows, strict=True):
+            u = np.zeros(N)
+            u[f * nv : (f + 1) * nv] = a
+            Hu += mu * np.outer(u, u)
+        ref = np.linalg.solve(Hu, rhs.ravel()).reshape(T, nv)
+        assert np.abs(sys_.solve(rhs) - ref).max() < 1e-9 * np.abs(ref).max()
+        ref3 = np.linalg.solve(Hu, R.reshape(N, 3)).reshape(T, nv, 3)
+        assert np.abs(sys_.solve_many(R) - ref3).max() < 1e-9 * np.abs(ref3).max()
 
 
 def test_tangent_maps_match_mujoco():
