@@ -23,7 +23,8 @@ Tracks
     exact anchors), 5 mm noise, 10 % dropout, 10 distractors.
 
 Artifacts (act_phys.corrupt.inject, middle half of the clip unless the artifact chooses):
-    skate 0.05 s, penetrate 0.03 s, float 0.05 s, limit 0.3 rad, selfpen 0.02 s,
+    skate 0.05 s, penetrate 0.03 s, float 0.05 s, limit 0.3 rad, selfpen 0.02 s (the
+    middle quarter when the injector cannot hold it over the middle half),
     jitter 0.05 rad (s: the character's scale); "clean" refines the ground truth itself
     (with its noisy tracks): the noise floor of the method.
 
@@ -284,12 +285,31 @@ def corrupt(clip, artifact, seed=0):
 
     if artifact == "clean":
         return clip.qpos.copy(), np.zeros(len(clip.qpos), bool)
+    from act_phys.errors import SolverError
+
     kind, v = MAGNITUDE[artifact]
     mag = v * clip.scale if kind == "rel" else v
-    inj = inject(
-        clip.model, clip.qpos, clip.fps, artifact, magnitude=mag, seed=seed, joint_map=clip.jm
-    )
-    return inj.qpos, np.asarray(inj.labels.mask, bool).reshape(len(clip.qpos), -1).any(axis=1)
+    T = len(clip.qpos)
+    # The default range (the middle half) first; a self-penetration the injector cannot
+    # hold that long (the limb would sweep through other bodies) gets the middle quarter.
+    ranges = [None, (3 * T // 8, 5 * T // 8)] if artifact == "selfpen" else [None]
+    for k, frames in enumerate(ranges):
+        try:
+            inj = inject(
+                clip.model,
+                clip.qpos,
+                clip.fps,
+                artifact,
+                magnitude=mag,
+                seed=seed,
+                joint_map=clip.jm,
+                frames=frames,
+            )
+            break
+        except SolverError:
+            if k == len(ranges) - 1:
+                raise
+    return inj.qpos, np.asarray(inj.labels.mask, bool).reshape(T, -1).any(axis=1)
 
 
 COLS = ("skate", "skate_art", "pen", "float", "selfpen", "limit", "track", "mpjpe", "jerk")
