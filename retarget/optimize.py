@@ -995,7 +995,9 @@ class SolverOptions:
     Parameters
     ----------
     max_iterations : Gauss–Newton iterations (re-linearisations). The problems this
-        solves start near their solution; 3–6 iterations reach the tolerances.
+        solves start near their solution: 3–5 iterations reach the tolerances, but a
+        limb bent far from its tracks comes back over ~10 (the robust terms' weights
+        are re-estimated at each linearisation), so the cap is well above that.
     penalty : μ, the augmented-Lagrangian penalty per row in tolerance units
         (``μ (c/scale)²``). Large against the objective's curvature so that the inner
         multiplier iterations contract fast; 1e3 keeps the dense blocks well within
@@ -1005,8 +1007,10 @@ class SolverOptions:
     activation : satisfied inequalities within this many tolerance units of their
         bound join the working set at a linearisation (with those active at the last
         one); violated ones join only if the step leaves them violated.
-    ftol : relative decrease of the merit, or relative change of the objective, below
-        which (with constraints met) the solve stops.
+    ftol : relative decrease of the merit, or relative change of the objective with no
+        dof moving more than ``xtol``, below which (with constraints met) the solve
+        stops.
+    xtol : largest step (rad, or m for translations) of a converged iteration.
     ctol : constraint violation in tolerance units that counts as met.
     max_backtracks : step halvings before a step is given up.
     max_expansions : working-set expansions per iteration (each a low-rank update of the
@@ -1026,13 +1030,14 @@ class SolverOptions:
     threads : MuJoCo sweep threads (None: up to 2).
     """
 
-    max_iterations: int = 6
+    max_iterations: int = 20
     polish_iterations: int = 4
     penalty: float = 1e3
     inner_iterations: int = 8
     inner_tol: float = 1e-2
     activation: float = 0.5
     ftol: float = 1e-3
+    xtol: float = 0.02
     ctol: float = 0.5
     max_backtracks: int = 4
     max_expansions: int = 1
@@ -1053,7 +1058,7 @@ class SolverOptions:
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or v < 0:
                 raise InputError(f"SolverOptions.{name} must be an int >= 0, got {v!r}")
-        for name in ("penalty", "inner_tol", "ftol", "ctol"):
+        for name in ("penalty", "inner_tol", "ftol", "xtol", "ctol"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise InputError(f"SolverOptions.{name} must be > 0, got {v!r}")
@@ -1498,6 +1503,7 @@ class _Solver:
             big = float(np.max(np.abs(delta), initial=0.0))
             if big > self.o.max_step:
                 delta = delta * (self.o.max_step / big)
+                big = self.o.max_step
             t0 = time.perf_counter()
             alpha = 1.0
             accepted = False
@@ -1524,6 +1530,7 @@ class _Solver:
                 "merit_after": merit1 if accepted else merit0,
                 "objective": f,
                 "step": alpha if accepted else 0.0,
+                "step_max": alpha * big if accepted else 0.0,
                 "factorizations": info["factorizations"],
                 "inner": info["inner"],
                 "working_set": float(sum(int(g.work.sum()) for g in groups)),
@@ -1539,10 +1546,12 @@ class _Solver:
             q = q_try
             fr = self.frames(q, jac=True)
             rel = (merit0 - merit1) / max(abs(merit0), 1e-12)
-            # Or the objective barely moved: the merit's decrease is then the
-            # constraints being met, which the violation test below judges.
+            # Or the objective barely moved and so did every dof: the merit's decrease
+            # is then the constraints being met, which the violation test below
+            # judges. (The objective alone can barely move while one limb still
+            # travels: its residuals are a small part of the window's.)
             rel_f = abs(f_try - f) / max(abs(f), 1e-12)
-            if min(rel, rel_f) < self.o.ftol:
+            if rel < self.o.ftol or (rel_f < self.o.ftol and alpha * big < self.o.xtol):
                 # Constraint rows only: the terms' linearisation is the costly part,
                 # and not needed if this is the end.
                 check = self.linearize(fr, terms=False)[2]

@@ -26,7 +26,10 @@ model's ``act_phys_scale``, about a leg length):
   its lever, :func:`retarget.terms.dof_levers`, at most 0.05 rad so that small distal
   bodies are not spun to satisfy a constraint), to the input projected onto the joint
   ranges; weak next to the tracks (each body carries several at 0.01 s) but the only
-  pull where there are none;
+  pull where there are none; Huber at 2σ per joint, so that where the input is bent
+  far from what its tracks agree on (a limb through the body or past its limit) the
+  input's pull is bounded and the tracks win (on the CMU limit artifact, track error
+  1.51 → 1.01 × the ground truth's);
 - smoothness: a second-order low pass at 6 Hz of each dof relative to its data weight
   (the diagonal of the tracks' and closeness' Gauss–Newton Hessian,
   :func:`data_weight`): gait content is below 5 Hz, capture jitter and track noise
@@ -103,7 +106,9 @@ class RefineOptions:
     Objective
         ``track_sigma_rel``, ``track_huber`` (σ), ``track_outlier`` (σ, None: off),
         ``keypoint_sigma_rel``, ``closeness_rel``, ``closeness_max_rad`` (largest
-        rotation scale of the closeness term), ``smooth_cutoff_hz`` (None: no
+        rotation scale of the closeness term), ``closeness_huber`` (σ, None: least
+        squares; bounds the input's pull so that many tracks that agree win over an
+        input bent far from them), ``smooth_cutoff_hz`` (None: no
         smoothness), ``lever_min_rel`` (shortest lever of a rotation, fraction of scale).
     Constraints
         ``contacts`` (use a contact schedule), ``contact`` (:class:`ContactOptions`),
@@ -135,6 +140,7 @@ class RefineOptions:
     keypoint_sigma_rel: float = 0.01
     closeness_rel: float = 0.05
     closeness_max_rad: float = 0.05
+    closeness_huber: float | None = 2.0
     smooth_cutoff_hz: float | None = 6.0
     lever_min_rel: float = 0.05
     contacts: bool = True
@@ -397,7 +403,7 @@ def build_problem(
     # The closeness reference is the input projected onto the joint ranges: a joint past
     # its limit is an artifact to remove, not a pose to stay close to.
     ref = JointLimits(model).project(q) if opt.joint_limits and np.any(model.jnt_limited) else q
-    terms.append(Closeness(model, ref, sig_c))
+    terms.append(Closeness(model, ref, sig_c, huber=opt.closeness_huber))
     if opt.smooth_cutoff_hz is not None and q.shape[0] >= 3:
         cut = min(opt.smooth_cutoff_hz, 0.45 * fps)
         # Each dof is low-passed at the cut-off relative to everything that pulls it
@@ -546,7 +552,7 @@ def _frames_of(term: Term, idx: NDArray[np.int64]) -> Term:
         )
     if isinstance(term, Closeness):
         s = term.sigma if term.sigma.ndim == 1 else term.sigma[idx]
-        return Closeness(term.model, term.reference[idx], s, name=term.name)
+        return Closeness(term.model, term.reference[idx], s, huber=term.huber_c, name=term.name)
     raise InputError(f"cannot sample frames of a {type(term).__name__}")
 
 

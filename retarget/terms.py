@@ -451,13 +451,20 @@ def _dof_sigma(sigma: ArrayLike, T: int, nv: int, what: str) -> Array:
 
 
 class Closeness(Term):
-    """Stay close to a reference: ``Σ_t |(q_t ⊖ ref_t) / σ|²`` (tangent at the reference).
+    """Stay close to a reference: ``Σ_t Σ_g ρ(|(q_t ⊖ ref_t)_g / σ_g|)`` (tangent at the
+    reference), ``g`` a scalar dof or a joint's rotation vector, ``ρ`` least squares or
+    Huber.
+
+    With a Huber ``ρ`` the reference's pull on a dof is bounded: where many tracks
+    agree that the reference is wrong by far more than ``huber`` σ (a limb bent through
+    the body, a dragged foot) they win, while deviations of noise size stay expensive.
 
     Parameters
     ----------
     model : mujoco.MjModel
     reference : (T, nq)
     sigma : scalar, (nv,) or (T, nv) per-dof scale (m or rad)
+    huber : Huber threshold in σ (None: least squares)
     """
 
     def __init__(
@@ -466,6 +473,7 @@ class Closeness(Term):
         reference: ArrayLike,
         sigma: ArrayLike,
         *,
+        huber: float | None = None,
         name: str = "closeness",
     ) -> None:
         self.model = model
@@ -474,19 +482,44 @@ class Closeness(Term):
         if self.reference.ndim != 2 or self.reference.shape[1] != model.nq:
             raise InputError(f"reference must be (T, {model.nq}), got {self.reference.shape}")
         self.sigma = _dof_sigma(sigma, len(self.reference), model.nv, "closeness")
+        if huber is not None and not (np.isfinite(huber) and huber > 0):
+            raise InputError(f"closeness huber must be > 0 or None, got {huber!r}")
+        self.huber_c = None if huber is None else float(huber)
         self.name = name
+        # Each rotation vector is one group (its norm is the residual); other dofs alone.
+        rv = self.tan.layout.rotvec_v
+        scal = np.ones(model.nv, bool)
+        scal[np.asarray(rv, dtype=np.int64).ravel()] = False
+        self._rv = np.asarray(rv, dtype=np.int64).reshape(-1, 3)
+        self._scalar = np.flatnonzero(scal)
 
     def slice(self, start: int, stop: int) -> Closeness:
         s = self.sigma if self.sigma.ndim == 1 else self.sigma[start:stop]
-        return Closeness(self.model, self.reference[start:stop], s, name=self.name)
+        return Closeness(
+            self.model, self.reference[start:stop], s, huber=self.huber_c, name=self.name
+        )
+
+    def _groups(self, d: Array) -> tuple[Array, Array]:
+        """(ρ summed per frame-group (T, G), per-dof IRLS weight (T, nv)) of ``d``."""
+        z = d / self.sigma
+        s_scalar = np.abs(z[:, self._scalar])
+        s_rot = np.linalg.norm(z[:, self._rv], axis=-1) if len(self._rv) else z[:, :0]
+        rho_s, w_s = huber(s_scalar, self.huber_c)
+        rho_r, w_r = huber(s_rot, self.huber_c)
+        w = np.empty_like(d)
+        w[:, self._scalar] = w_s
+        if len(self._rv):
+            w[:, self._rv] = w_r[..., None]
+        return np.concatenate((rho_s, rho_r), axis=1), w
 
     def value(self, fr: Frames) -> float:
-        d = self.tan.difference(self.reference, fr.qpos) / self.sigma
-        return float(np.sum(d * d))
+        d = self.tan.difference(self.reference, fr.qpos)
+        return float(np.sum(self._groups(d)[0]))
 
     def linearize(self, fr: Frames, ne: NormalEquations) -> float:
         d = self.tan.difference(self.reference, fr.qpos)
-        w = np.broadcast_to(1.0 / self.sigma**2, d.shape)
+        rho, irls = self._groups(d)
+        w = irls / self.sigma**2
         nv = d.shape[1]
         L = self.tan.layout
         # Scalar and translation dofs: d + δ.
@@ -505,7 +538,7 @@ class Closeness(Term):
             if len(rv)
             else w * d
         )
-        return float(np.sum(w * d * d))
+        return float(np.sum(rho))
 
 
 def smoothness_sigma(closeness_sigma: ArrayLike, fps: float, cutoff_hz: float) -> Array:

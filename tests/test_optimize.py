@@ -218,6 +218,12 @@ def test_term_gradients_by_finite_differences():
     _fd_check(PointTargets(pts, tgt, vis, sigma=0.05, huber=None), m, q)
     _fd_check(PointTargets(pts, tgt, vis, sigma=0.05, huber=2.0), m, q)
     _fd_check(Closeness(m, random_qpos(m, T, seed=5, scale=0.5), RNG.uniform(0.1, 1, m.nv)), m, q)
+    robust = Closeness(
+        m, random_qpos(m, T, seed=5, scale=0.5), RNG.uniform(0.1, 1, m.nv), huber=1.0
+    )
+    z = robust.tan.difference(robust.reference, q) / robust.sigma
+    assert np.mean(np.abs(z) > 1.0) > 0.2  # both branches of the loss are exercised
+    _fd_check(robust, m, q)
     _fd_check(Smoothness(m, RNG.uniform(0.1, 1, m.nv)), m, q)
     quats = axis_angle_to_quat(RNG.normal(size=(T, 2, 3)))
     _fd_check(OrientationTargets([1, 3], quats, sigma=0.2), m, q)
@@ -263,6 +269,36 @@ def test_keypoints_with_closed_form_solution():
     expect = (y + 4.0 * r) / 5.0
     assert np.abs(sol.qpos[:, 0] - expect).max() < 1e-9
     assert sol.status == "converged"
+
+
+def test_robust_closeness_with_closed_form_solution():
+    """Far from the reference the Huber closeness pulls with a constant force: the
+    optimum of (x − y)²/σt² + ρ(|x − r| / σc), ρ linear beyond c, is y ∓ c σt²/σc
+    (while that is more than c σc from r); the solver reaches it."""
+    spec = mujoco.MjSpec()
+    b = spec.worldbody.add_body(name="b")
+    b.add_joint(name="x", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[1, 0, 0])
+    b.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.1, 0, 0])
+    m = spec.compile()
+    T = 5
+    r = np.zeros(T)
+    y = np.array([2.0, -3.0, 2.5, -2.2, 3.0])
+    tgt = np.zeros((T, 1, 3))
+    tgt[:, 0, 0] = y
+    pts = BlendedPoints.from_pointset(PointSet.from_bodies(m, ["b"]))
+    st, sc, c = 0.5, 1.0, 1.0
+    terms = (
+        PointTargets(pts, tgt, np.ones((T, 1)), sigma=st, huber=None),
+        Closeness(m, r[:, None], sc, huber=c),
+    )
+    sol = solve(Problem(m, r[:, None], 30.0, terms), options=SolverOptions(ftol=1e-12))
+    # d/dx: 2(x − y)/σt² + 2c/σc sign(x − r) = 0
+    expect = y - np.sign(y) * c * st**2 / sc
+    assert np.all(np.abs(expect - r) > c * sc)
+    assert np.abs(sol.qpos[:, 0] - expect).max() < 1e-6  # IRLS converges linearly
+    # Least squares would have stopped short of that.
+    lsq = (y / st**2 + r / sc**2) / (1 / st**2 + 1 / sc**2)
+    assert np.all(np.abs(lsq - expect) > 0.1)
 
 
 def test_objective_decreases_monotonically_without_constraints():
