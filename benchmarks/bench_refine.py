@@ -31,9 +31,10 @@ Artifacts (act_phys.corrupt.inject, middle half of the clip unless the artifact 
 For every clip and artifact the table gives, for the corrupted input, the refined
 motion and the per-frame IK baseline (retarget.ik.solve_ik to the surface tracks, each
 on its dominant joint's anchor, warm-started from the corrupted motion): foot skating
-(mm/frame, all in-contact frames; ``skate_art`` on the artifact's frames), max
-penetration (mm), floating (mm), max self-penetration (mm), max joint-limit excess
-(deg), track error (mm, surface tracks), MPJPE to ground truth (mm, body origins), jerk
+(mm/frame, all in-contact frames; ``skate_art`` on the artifact's frames and, where it
+names contact bodies, on those: the dragged foot), max penetration (mm), floating
+(mm), max self-penetration (mm), max joint-limit excess (deg), track error (mm,
+surface tracks), MPJPE to ground truth (mm, body origins), jerk
 (rad/s³). Skating's goal is on the artifact's frames, relative to the ground truth's
 own skating there. Goals (issue 5): skating −90 %, penetration −95 %, joint-limit excess 0
 (1e-6 rad), self-penetration −90 %, track error ≤ 1.1 × ground truth's own, MPJPE below
@@ -237,7 +238,7 @@ class Clip:
         ids = self.jm.body_ids(self.model)
         return Sweep(self.model, threads=1)(q, jac=False).xpos[:, ids]
 
-    def metrics(self, q, frames=None):
+    def metrics(self, q, frames=None, bodies=None):
         from act_phys.checks import check
 
         r = check(
@@ -248,6 +249,14 @@ class Clip:
         ic = c.series["in_contact"]
         slide = c.series["slide_speed"] / self.fps * 1000.0
         sel = ic & (frames[:, None] if frames is not None and frames.any() else True)
+        # The artifact's own bodies (the dragged foot), where it names any among the
+        # contact bodies: the other feet's skating would dilute the measure.
+        names = list(c.details.get("bodies") or [])
+        cols = [names.index(b) for b in (bodies or ()) if b in names]
+        if cols:
+            keep = np.zeros(ic.shape[1], bool)
+            keep[cols] = True
+            sel = sel & keep[None, :]
         return {
             "skate_art": float(slide[sel].mean()) if sel.any() else 0.0,
             "skate": s.get("foot_skating_mm") or 0.0,
@@ -284,7 +293,7 @@ def corrupt(clip, artifact, seed=0):
     from act_phys.corrupt import inject
 
     if artifact == "clean":
-        return clip.qpos.copy(), np.zeros(len(clip.qpos), bool)
+        return clip.qpos.copy(), np.zeros(len(clip.qpos), bool), ()
     from act_phys.errors import SolverError
 
     kind, v = MAGNITUDE[artifact]
@@ -309,7 +318,8 @@ def corrupt(clip, artifact, seed=0):
         except SolverError:
             if k == len(ranges) - 1:
                 raise
-    return inj.qpos, np.asarray(inj.labels.mask, bool).reshape(T, -1).any(axis=1)
+    mask = np.asarray(inj.labels.mask, bool).reshape(T, -1).any(axis=1)
+    return inj.qpos, mask, tuple(inj.labels.bodies or ())
 
 
 COLS = ("skate", "skate_art", "pen", "float", "selfpen", "limit", "track", "mpjpe", "jerk")
@@ -337,11 +347,11 @@ def quality(clips, artifacts, frames):
         )
         for art in artifacts:
             try:
-                qc, mask = corrupt(clip, art)
+                qc, mask, bodies = corrupt(clip, art)
             except Exception as exc:  # an artifact a clip cannot take (no limited joint...)
                 print(f"{name:8s} {art:10s} skipped: {exc}")
                 continue
-            gt_frames[art] = clip.metrics(clip.qpos, mask)
+            gt_frames[art] = clip.metrics(clip.qpos, mask, bodies)
             t0 = time.perf_counter()
             res = refine(
                 clip.model,
@@ -354,7 +364,7 @@ def quality(clips, artifacts, frames):
             )
             t_ref = time.perf_counter() - t0
             q_ik, t_ik = ik_baseline(clip, qc)
-            b, a, k = (clip.metrics(x, mask) for x in (qc, res.qpos, q_ik))
+            b, a, k = (clip.metrics(x, mask, bodies) for x in (qc, res.qpos, q_ik))
             print(f"{name:8s} {art:10s} {'input':8s} {fmt(b)}")
             print(f"{'':8s} {'':10s} {'refined':8s} {fmt(a)}   {t_ref:6.1f}")
             print(f"{'':8s} {'':10s} {'ik':8s} {fmt(k)}   {t_ik:6.1f}")

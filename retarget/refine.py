@@ -38,7 +38,11 @@ model's ``act_phys_scale``, about a leg length):
   moved by their limb's tracks (:func:`anchors_from_tracks`);
 - constraint tolerance unit 1e-3 s (1 mm) and 1e-3 rad; self-collision pairs detected
   within max(0.01 s, 5 mm) and held 0.5 mm apart;
-- windows of 64 frames overlapping by 16 (:mod:`retarget.windows`).
+- windows of 64 frames overlapping by 16 (:mod:`retarget.windows`), two chains of them
+  solved at once on two cores;
+- an input whose bodies already interpenetrate is first refined without the
+  self-collision constraint (the tracks pull the limb out; held apart from the start
+  it could not pass the bodies in its way), then with it from there.
 """
 
 from __future__ import annotations
@@ -668,6 +672,31 @@ def refine(
         problem = Problem(
             model, problem.qpos, problem.fps, problem.terms, cons, frozen=problem.frozen
         )
+    sc = next((c for c in problem.constraints if isinstance(c, SelfCollision)), None)
+    if sc is not None and sc.penetration(start) > sc.clearance + sc.scale:
+        # The input already has bodies inside each other (a limb driven through the
+        # trunk). Held apart from there, the limb cannot pass the bodies between it and
+        # where its tracks are, and MuJoCo's normal of a deep penetration may point the
+        # wrong way: so a first pass follows the tracks without self-collision, and the
+        # constrained pass starts from it.
+        free = Problem(
+            model,
+            problem.qpos,
+            problem.fps,
+            problem.terms,
+            tuple(c for c in problem.constraints if c is not sc),
+            frozen=problem.frozen,
+        )
+        first = solve_windows(
+            free,
+            start,
+            window=opt.window,
+            overlap=opt.overlap,
+            options=opt.solver,
+            workers=opt.workers,
+        )
+        passes.append(first)
+        start = first.qpos
     sol = solve_windows(
         problem,
         start,

@@ -85,6 +85,9 @@ def test_overlapping_capsules_are_separated():
     )
     assert dist(res.qpos).min() >= 0.0
     assert res.violation_after["self_collision"] <= 1e-6
+    # The input penetrates: a pass without self-collision first, the constrained one
+    # from it.
+    assert res.solver["passes"] == 2
 
 
 def _tracks_on(m, q, rng, n=40):
