@@ -219,3 +219,10 @@ def test_cli_refines_a_qpos_file_and_never_overwrites(tmp_path):
     )
     assert main(["refine", str(src), "--model", str(xml), "-o", str(src)]) == 2
     assert src.read_bytes() == before
+    # Windows in one chain, on request; a chain count below 1 is refused.
+    args = ["refine", str(src), "--model", str(xml), "-o", str(out), "--json", str(rep)]
+    args += ["--window", "8", "--overlap", "3", "--quiet"]
+    assert main([*args, "--workers", "1"]) == 0
+    doc = json.loads(rep.read_text())
+    assert doc["solver"]["windows"] >= 2 and doc["solver"]["chains"] == 1
+    assert main([*args, "--workers", "0"]) == 2

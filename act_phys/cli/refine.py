@@ -64,6 +64,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", type=Path, metavar="REPORT.json", help="write the report")
     p.add_argument("--window", type=int, default=64, help="window length, frames (0: one piece)")
     p.add_argument("--overlap", type=int, default=16, help="window overlap, frames")
+    p.add_argument(
+        "--workers",
+        type=int,
+        help="chains of windows solved at once in threads (default: one per core, at most 2)",
+    )
     p.add_argument("--floor", default=None, help="floor height in m, or 'auto' (default: z = 0)")
     p.add_argument("--fps", type=float, help="frame rate of a qpos .npz without 'fps'")
     p.add_argument(
@@ -154,6 +159,7 @@ def run(args: argparse.Namespace) -> int:
         self_collision=not args.no_self_collision,
         window=args.window or None,
         overlap=args.overlap,
+        workers=args.workers,
         solver=solver,
         progress=not args.quiet,
     )
