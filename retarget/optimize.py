@@ -76,7 +76,7 @@ from typing import Any
 import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg.blas import dsymm, dsymv
+from scipy.linalg.blas import dsymm
 from scipy.linalg.lapack import dpotrf, dpotri
 
 from act_phys.errors import InputError, SolverError
@@ -662,24 +662,7 @@ class BandedSystem:
 
     def solve(self, rhs: Array) -> Array:
         """(T, nv) solution of ``H x = rhs``."""
-        T = self.T
-        P, Bh, b2 = self.P, self.Bh, self.b2
-        z = np.array(rhs, dtype=np.float64)
-        w = np.empty_like(z)
-        for t in range(T):
-            w[t] = dsymv(1.0, P[t], z[t], lower=1)
-            if t + 1 < T:
-                z[t + 1] -= Bh[t + 1] @ w[t]
-            if t + 2 < T:
-                z[t + 2] -= b2[t + 2] * w[t]
-        x = np.empty_like(z)
-        x[T - 1] = w[T - 1]
-        for t in range(T - 2, -1, -1):
-            r = Bh[t + 1].T @ x[t + 1]
-            if t + 2 < T:
-                r += b2[t + 2] * x[t + 2]
-            x[t] = w[t] - dsymv(1.0, P[t], r, lower=1)
-        return x
+        return self.solve_many(np.asarray(rhs, dtype=np.float64)[:, :, None])[:, :, 0]
 
     def solve_many(self, rhs: Array) -> Array:
         """(T, nv, k) solutions of ``H X = rhs`` for k right-hand sides at once."""

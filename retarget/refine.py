@@ -66,7 +66,7 @@ from retarget.constraints import (
     SelfCollision,
 )
 from retarget.kinematics import PointSet
-from retarget.optimize import Constraint, Problem, SolverOptions, Term
+from retarget.optimize import Constraint, Problem, Solution, SolverOptions, Term
 from retarget.terms import (
     BlendedPoints,
     Closeness,
@@ -583,6 +583,20 @@ def _check(
     return check(model, qpos, fps, **kw)
 
 
+def _solve(
+    problem: Problem, start: Array, opt: RefineOptions, progress: Any
+) -> Solution:
+    return solve_windows(
+        problem,
+        start,
+        window=opt.window,
+        overlap=opt.overlap,
+        options=opt.solver,
+        progress=progress,
+        workers=opt.workers,
+    )
+
+
 def refine(
     model: mujoco.MjModel,
     qpos: ArrayLike,
@@ -687,25 +701,10 @@ def refine(
             tuple(c for c in problem.constraints if c is not sc),
             frozen=problem.frozen,
         )
-        first = solve_windows(
-            free,
-            start,
-            window=opt.window,
-            overlap=opt.overlap,
-            options=opt.solver,
-            workers=opt.workers,
-        )
+        first = _solve(free, start, opt, None)
         passes.append(first)
         start = first.qpos
-    sol = solve_windows(
-        problem,
-        start,
-        window=opt.window,
-        overlap=opt.overlap,
-        options=opt.solver,
-        progress=progress,
-        workers=opt.workers,
-    )
+    sol = _solve(problem, start, opt, progress)
     passes.append(sol)
     if bar is not None:
         bar.close()
