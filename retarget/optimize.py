@@ -980,7 +980,8 @@ class SolverOptions:
     max_iterations : Gauss–Newton iterations (re-linearisations). The problems this
         solves start near their solution: 3–5 iterations reach the tolerances, but a
         limb bent far from its tracks comes back over ~10 (the robust terms' weights
-        are re-estimated at each linearisation), so the cap is well above that.
+        are re-estimated at each linearisation). The cap bounds the cost of a window
+        that cannot meet its constraints.
     penalty : μ, the augmented-Lagrangian penalty per row in tolerance units
         (``μ (c/scale)²``). Large against the objective's curvature so that the inner
         multiplier iterations contract fast; 1e3 keeps the dense blocks well within
@@ -999,7 +1000,9 @@ class SolverOptions:
     max_expansions : working-set expansions per iteration (each a low-rank update of the
         factorisation, or a re-factorisation when more than nv/4 rows join).
     expand_tol : violation (tolerance units) of a row outside the working set that makes
-        it join at once; smaller violations wait for the next linearisation.
+        it join at once; smaller violations wait for the next linearisation. At most
+        ``ctol``: a row violated by less than this at a linearisation joins only through
+        the step, so a larger value would leave it violated for good.
     warm_multipliers : start each linearisation from the previous multipliers. Off by
         default: far from the solution they are large and stale (they were computed for
         another linearisation) and pushed the next step far past the solution; the inner
@@ -1013,7 +1016,7 @@ class SolverOptions:
     threads : MuJoCo sweep threads (None: up to 2).
     """
 
-    max_iterations: int = 20
+    max_iterations: int = 12
     polish_iterations: int = 4
     penalty: float = 1e3
     inner_iterations: int = 8
@@ -1024,7 +1027,7 @@ class SolverOptions:
     ctol: float = 0.5
     max_backtracks: int = 4
     max_expansions: int = 1
-    expand_tol: float = 1.0
+    expand_tol: float = 0.5
     warm_multipliers: bool = False
     max_step: float = 0.5
     damping: float = 1e-9
