@@ -583,9 +583,7 @@ def _check(
     return check(model, qpos, fps, **kw)
 
 
-def _solve(
-    problem: Problem, start: Array, opt: RefineOptions, progress: Any
-) -> Solution:
+def _solve(problem: Problem, start: Array, opt: RefineOptions, progress: Any) -> Solution:
     return solve_windows(
         problem,
         start,
