@@ -1023,7 +1023,7 @@ class SolverOptions:
     inner_tol: float = 1e-2
     activation: float = 0.5
     ftol: float = 1e-3
-    xtol: float = 0.02
+    xtol: float = 0.05
     ctol: float = 0.5
     max_backtracks: int = 4
     max_expansions: int = 1
