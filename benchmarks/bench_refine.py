@@ -399,11 +399,13 @@ def speed():
     rng = np.random.default_rng(0)
     base = Clip("fox", 1000, rng)
     print(
-        f"{'frames':>7s} {'setup s':>8s} {'solve s':>8s} {'frames/s':>9s} {'ms/frame':>9s} "
-        f"{'iters':>6s} {'factor.':>8s}"
+        f"{'frames':>7s} {'chains':>7s} {'setup s':>8s} {'solve s':>8s} {'frames/s':>9s} "
+        f"{'ms/frame':>9s} {'iters':>6s} {'factor.':>8s}"
     )
     per = {}
-    for T in (200, 1000):
+    parts = ("linearize", "assemble", "factor", "solve", "line_search", "sweep")
+    split = {}
+    for T, workers in ((200, None), (1000, None), (1000, 1)):
         from act_phys.corrupt import inject
         from act_phys.tracks import Tracks
 
@@ -419,17 +421,27 @@ def speed():
             tracks=tracks,
             skin=base.skin,
             joint_map=base.jm,
-            options=RefineOptions(reports=False),
+            options=RefineOptions(reports=False, workers=workers),
         )
         total = time.perf_counter() - t0
         s = res.solver
-        per[T] = s["solve_s"] / T
+        if workers is None:
+            per[T] = s["solve_s"] / T
+        split[(T, int(s["chains"]))] = (s["solve_s"], {k: s[k] for k in parts})
         print(
-            f"{T:7d} {s['setup_s']:8.2f} {s['solve_s']:8.2f} {T / s['solve_s']:9.1f} "
-            f"{1000 * s['solve_s'] / T:9.2f} {s['iterations']:6d} {int(s['factorizations']):8d}"
-            f"   (total {total:.1f} s)"
+            f"{T:7d} {int(s['chains']):7d} {s['setup_s']:8.2f} {s['solve_s']:8.2f} "
+            f"{T / s['solve_s']:9.1f} {1000 * s['solve_s'] / T:9.2f} {s['iterations']:6d} "
+            f"{int(s['factorizations']):8d}   (total {total:.1f} s)"
         )
     print(f"per-frame cost 1000 vs 200 frames: {per[1000] / per[200]:.2f}x")
+    print("where the time goes at 1000 frames (s, summed over the chains' threads):")
+    print(f"{'chains':>7s} {'wall':>7s} {'sum':>7s} " + " ".join(f"{k:>11s}" for k in parts))
+    for (T, chains), (wall, d) in sorted(split.items()):
+        if T == 1000:
+            print(
+                f"{chains:7d} {wall:7.2f} {sum(d.values()):7.2f} "
+                + " ".join(f"{d[k]:11.2f}" for k in parts)
+            )
 
 
 def main(argv=None):
