@@ -29,7 +29,7 @@ model's ``act_phys_scale``, about a leg length):
   pull where there are none; Huber at 2σ per joint, so that where the input is bent
   far from what its tracks agree on (a limb through the body or past its limit) the
   input's pull is bounded and the tracks win (on the CMU limit artifact, track error
-  1.51 → 1.01 × the ground truth's);
+  1.51 → 1.02 × the ground truth's);
 - smoothness: a second-order low pass at 6 Hz of each dof relative to its data weight
   (the diagonal of the tracks' and closeness' Gauss–Newton Hessian,
   :func:`data_weight`): gait content is below 5 Hz, capture jitter and track noise
