@@ -729,20 +729,40 @@ class JointLimits(Constraint):
         )
 
     def values(self, fr: Frames, rows: Rows) -> Array:
-        return (
-            self.linearize(fr).value
-            if len(rows) == self._count(fr)
-            else self._values_by_id(fr, rows)
-        )
+        ids, value = self._ids_values(fr.qpos)
+        if len(rows) == len(ids) and np.array_equal(rows.ids, ids):
+            return value
+        order = np.argsort(ids)
+        pos = np.searchsorted(ids[order], rows.ids)
+        return value[order][pos]
 
-    def _count(self, fr: Frames) -> int:
-        return fr.num_frames * (2 * len(self.s_q) + len(self.b_q))
-
-    def _values_by_id(self, fr: Frames, rows: Rows) -> Array:
-        full = self.linearize(fr)
-        order = np.argsort(full.ids)
-        pos = np.searchsorted(full.ids[order], rows.ids)
-        return full.value[order][pos]
+    def _ids_values(self, q: Array) -> tuple[NDArray[np.int64], Array]:
+        """The ids and values of :meth:`linearize`'s rows, in its order, without their
+        Jacobians (the line search needs values only)."""
+        T = len(q)
+        S, Bn = len(self.s_q), len(self.b_q)
+        ids, value = [], []
+        if S:
+            x = q[:, self.s_q]
+            tt = np.repeat(np.arange(T), S)
+            jj = np.tile(np.arange(S), T)
+            for side, v in ((0, (x - self.s_lo).ravel()), (1, (self.s_hi - x).ravel())):
+                ids.append((tt * S + jj) * 2 + side)
+                value.append(v)
+        if Bn:
+            phi = self._ball_phi(q)
+            ang = np.linalg.norm(phi, axis=-1)
+            val = np.empty((T, Bn, 7))
+            val[:, :, 0] = self.b_max - ang
+            val[:, :, 1:] = self.b_max[None, :, None] - np.einsum("kj,tbj->tbk", _AXES, phi)
+            tt = np.repeat(np.arange(T), Bn * 7)
+            jj = np.tile(np.repeat(np.arange(Bn), 7), T)
+            kk = np.tile(np.arange(7), T * Bn)
+            ids.append(2 * T * S + (tt * Bn + jj) * 7 + kk)
+            value.append(val.ravel())
+        if not ids:
+            return np.zeros(0, np.int64), np.zeros(0)
+        return np.concatenate(ids).astype(np.int64), np.concatenate(value)
 
     def project(self, qpos: Array) -> Array:
         q = np.array(qpos, dtype=np.float64)

@@ -358,6 +358,14 @@ def test_joint_limit_projection_is_exact():
     # The ball keeps its axis.
     phi = quat_to_axis_angle(p[0, hip : hip + 4])
     assert np.allclose(phi / np.linalg.norm(phi), np.array([2.0, 0.3, 0]) / np.hypot(2.0, 0.3))
+    # Values without Jacobians (the line search's) equal the linearisation's, for all
+    # rows and for a selection of them.
+    fr = Sweep(m, threads=1)(q, jac=True)
+    rows = lim.linearize(fr)
+    assert np.array_equal(lim.values(fr, rows), rows.value)
+    pick = RNG.random(len(rows)) < 0.3
+    sub = rows.select(pick)
+    assert np.array_equal(lim.values(fr, sub), rows.value[pick])
 
 
 def test_contact_schedule_detects_a_standing_clip():
