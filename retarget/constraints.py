@@ -668,18 +668,13 @@ class JointLimits(Constraint):
         q = fr.qpos
         T = len(q)
         S, Bn = len(self.s_q), len(self.b_q)
-        ids, frame, value, dof, coef = [], [], [], [], []
+        ids, value = self._ids_values(q)
+        frame, dof, coef = [], [], []
         if S:
-            x = q[:, self.s_q]
             tt = np.repeat(np.arange(T), S)
             jj = np.tile(np.arange(S), T)
-            for side, v, c in (
-                (0, (x - self.s_lo).ravel(), 1.0),
-                (1, (self.s_hi - x).ravel(), -1.0),
-            ):
-                ids.append((tt * S + jj) * 2 + side)
+            for c in (1.0, -1.0):  # lower side, upper side
                 frame.append(tt)
-                value.append(v)
                 d = np.full((T * S, 3), -1, np.int64)
                 d[:, 0] = self.s_v[jj]
                 cf = np.zeros((T * S, 3))
@@ -696,19 +691,13 @@ class JointLimits(Constraint):
             n = phi / np.where(ang > 1e-12, ang, 1.0)[..., None]
             J = jr_inv(phi)
             dirs = np.concatenate((n[:, :, None], np.broadcast_to(_AXES, (T, Bn, 6, 3))), axis=2)
-            val = self.b_max[None, :, None] - np.einsum("tbki,tbi->tbk", dirs, phi)
-            val[:, :, 0] = self.b_max - ang
             g = -np.einsum("tbki,tbij->tbkj", dirs, J)
             g[:, :, 0] *= (ang > 1e-9)[..., None]
-            tt = np.repeat(np.arange(T), Bn * 7)
             jj = np.tile(np.repeat(np.arange(Bn), 7), T)
-            kk = np.tile(np.arange(7), T * Bn)
-            ids.append(2 * T * S + (tt * Bn + jj) * 7 + kk)
-            frame.append(tt)
-            value.append(val.ravel())
+            frame.append(np.repeat(np.arange(T), Bn * 7))
             dof.append(self.b_v[jj][:, None] + np.arange(3))
             coef.append(g.reshape(-1, 3))
-        if not ids:
+        if not frame:
             z = np.zeros(0, np.int64)
             return Rows(
                 z,
@@ -720,9 +709,9 @@ class JointLimits(Constraint):
             )
         F = np.concatenate(frame)
         return Rows(
-            np.concatenate(ids).astype(np.int64),
+            ids,
             F,
-            np.concatenate(value),
+            value,
             dof=np.concatenate(dof),
             dof_frame=np.broadcast_to(F[:, None], (len(F), 3)).copy(),
             coef=np.concatenate(coef),
@@ -737,8 +726,9 @@ class JointLimits(Constraint):
         return value[order][pos]
 
     def _ids_values(self, q: Array) -> tuple[NDArray[np.int64], Array]:
-        """The ids and values of :meth:`linearize`'s rows, in its order, without their
-        Jacobians (the line search needs values only)."""
+        """The ids and values of the rows, in :meth:`linearize`'s order: lower then upper
+        side of each scalar joint, then each ball's cone along its direction and the six
+        axes. Without the Jacobians, which the line search does not need."""
         T = len(q)
         S, Bn = len(self.s_q), len(self.b_q)
         ids, value = [], []
