@@ -1244,13 +1244,15 @@ class _Solver:
 
     def _add_rows_outer(
         self, M: Array, g: _Group, mask: NDArray[np.bool_], free: NDArray[np.int64], mu: float
-    ) -> None:
-        """``M[t] += μ â âᵀ`` (free dofs) for a group's rows ``mask``."""
+    ) -> tuple[NDArray, Array]:
+        """``M[t] += μ â âᵀ`` (free dofs) for a group's rows ``mask``; returns the rows
+        (frames, (R, n_free) dof-space rows / scale) for the factorisation's update."""
         r, s = g.rows, g.con.scale
+        t, a = self._rows_matrix(g, mask)
+        a = a[:, free]
         if r.body is not None:
-            t, a = self._rows_matrix(g, mask)
-            _add_frame_outer(M, t, a[:, free], mu)
-            return
+            _add_frame_outer(M, t, a, mu)
+            return t, a
         # Dof rows touch a few dofs: add their small outer products entry by entry.
         pos = np.full(self.tree.nv, -1, np.int64)
         pos[free] = np.arange(len(free))
@@ -1268,6 +1270,7 @@ class _Solver:
                         (f[ok, e1] * nf + p[ok, e1]) * nf + p[ok, e2], mu * c[ok, e1] * c[ok, e2]
                     )
                     M.reshape(-1)[keys] += vals
+        return t, a
 
     def _rows_matrix(self, g: _Group, mask: NDArray[np.bool_]) -> tuple[NDArray, Array]:
         """(frames, (R, nv) dof-space rows / scale) of a group's rows ``mask``."""
@@ -1432,10 +1435,9 @@ class _Solver:
                     new = ~grp.work & (c < -tol)
                     if not np.any(new):
                         continue
-                    self._add_rows_outer(M, grp, new, free, mu)
-                    t_new, a_new = self._rows_matrix(grp, new)
+                    t_new, a_new = self._add_rows_outer(M, grp, new, free, mu)
                     new_frames.append(t_new)
-                    new_rows.append(a_new[:, free])
+                    new_rows.append(a_new)
                     grp.work |= new
                     added = True
                     key = f"expanded_{grp.con.name}"
