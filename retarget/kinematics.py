@@ -453,6 +453,35 @@ class Kinematics(abc.ABC):
 # --------------------------------------------------------------------------- MuJoCo
 
 
+def kinematics_pass(
+    model: mujoco.MjModel,
+    d: mujoco.MjData,
+    q: Array,
+    xpos: Array,
+    xmat: Array,
+    cdof: Array | None = None,
+    scom: Array | None = None,
+) -> None:
+    """MuJoCo's forward kinematics frame by frame on ``d``, into the caller's arrays.
+
+    ``q`` (n, nq); ``xpos`` (n, nb, 3) and ``xmat`` (n, nb, 9) world body frames; with
+    ``cdof`` (n, nv, 6) and ``scom`` (n, nb, 3) also ``mj_comPos``'s motion subspaces
+    and subtree centres of mass. MjData attribute access builds a new numpy view each
+    time (~1 µs): the views are taken once and whole arrays copied.
+    """
+    qv, xp, xm, cd, sc = d.qpos, d.xpos, d.xmat, d.cdof, d.subtree_com
+    kin, compos = mujoco.mj_kinematics, mujoco.mj_comPos
+    for i in range(len(q)):
+        qv[:] = q[i]
+        kin(model, d)
+        xpos[i] = xp
+        xmat[i] = xm
+        if cdof is not None:
+            compos(model, d)
+            cdof[i] = cd
+            scom[i] = sc  # type: ignore[index]
+
+
 class MujocoKinematics(Kinematics):
     """:class:`Kinematics` evaluated by MuJoCo itself, frame by frame.
 
@@ -505,25 +534,14 @@ class MujocoKinematics(Kinematics):
 
     # One chunk of frames on one MjData: MuJoCo's pass, then the numpy assembly of
     # positions (and Jacobians) for the chunk, written into the caller's arrays. Both
-    # release the GIL, so chunks run in parallel. MjData attribute access builds a new
-    # numpy view each time (~1 µs): views are taken once and whole arrays copied.
+    # release the GIL, so chunks run in parallel.
     def _chunk(self, d: mujoco.MjData, q: Array, lo: int, hi: int, P_out: Array, J_out) -> None:
-        m, n, nb = self.model, hi - lo, self.model.nbody
+        n, nb = hi - lo, self.model.nbody
         com = J_out is not None
-        qpos, xpos_d, xmat_d, cdof_d, scom_d = d.qpos, d.xpos, d.xmat, d.cdof, d.subtree_com
         xpos, xmat = np.empty((n, nb, 3)), np.empty((n, nb, 9))
         cdof = np.empty((n if com else 0, self.nv, 6))
         scom = np.empty((n if com else 0, nb, 3))
-        kin, compos = mujoco.mj_kinematics, mujoco.mj_comPos
-        for i, t in enumerate(range(lo, hi)):
-            qpos[:] = q[t]
-            kin(m, d)
-            xpos[i] = xpos_d
-            xmat[i] = xmat_d
-            if com:
-                compos(m, d)
-                cdof[i] = cdof_d
-                scom[i] = scom_d
+        kinematics_pass(self.model, d, q[lo:hi], xpos, xmat, cdof if com else None, scom)
         b = self._bodies
         R = xmat[:, b].reshape(n, len(b), 3, 3)
         p = xpos[:, b] + (R @ self.points.local[:, :, None])[..., 0]

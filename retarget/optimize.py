@@ -81,7 +81,7 @@ from scipy.linalg.lapack import dpotrf, dpotri
 
 from act_phys.errors import InputError, SolverError
 from act_phys.rotations import axis_angle_to_quat, quat_conj, quat_mul, quat_to_axis_angle
-from retarget.kinematics import JointLayout
+from retarget.kinematics import JointLayout, kinematics_pass
 
 __all__ = [
     "BandedSystem",
@@ -416,20 +416,16 @@ class Sweep:
             pass
 
     def _run(self, d: mujoco.MjData, q: Array, lo: int, hi: int, jac: bool, out: dict) -> None:
-        m = self.model
-        qv, xp, xm = d.qpos, d.xpos, d.xmat
-        cd, sc = d.cdof, d.subtree_com
-        xpos, xmat, cdof, scom = out["xpos"], out["xmat"], out.get("cdof"), out.get("scom")
-        kin, compos = mujoco.mj_kinematics, mujoco.mj_comPos
-        for t in range(lo, hi):
-            qv[:] = q[t]
-            kin(m, d)
-            xpos[t] = xp
-            xmat[t] = xm
-            if jac:
-                compos(m, d)
-                cdof[t] = cd
-                scom[t] = sc
+        cdof, scom = out.get("cdof"), out.get("scom")
+        kinematics_pass(
+            self.model,
+            d,
+            q[lo:hi],
+            out["xpos"][lo:hi],
+            out["xmat"][lo:hi],
+            cdof[lo:hi] if jac else None,  # type: ignore[index]
+            scom[lo:hi] if jac else None,  # type: ignore[index]
+        )
 
     def __call__(self, qpos: Array, jac: bool = True) -> Frames:
         q = np.ascontiguousarray(qpos, dtype=np.float64)
