@@ -182,7 +182,9 @@ class ContactSchedule:
     is planted: the group's lowest point at the middle of the phase, on whichever member
     carries it. Planting one point per limb end (not one per member) leaves the limb
     free to roll about it, and cannot ask two rigidly linked points for incompatible
-    positions.
+    positions. When a phase hands over to the next within one contact (heel, then toe),
+    the later point is planted where the earlier one's anchor puts it at the hand-over
+    (:meth:`chains`), so the limb end does not jump there.
 
     Attributes
     ----------
@@ -248,6 +250,26 @@ class ContactSchedule:
             anchor=self.anchor[s],
             snap=self.snap[s],
         )
+
+    def chains(self) -> list[list[tuple[int, int, int]]]:
+        """Phases (as :meth:`phases`) grouped into chains: the phases of one group whose
+        frames touch or overlap follow each other in time (a foot rolling from heel to
+        toe), and :meth:`detect` plants each at the previous one's hand-over position."""
+        by_group: dict[int, list[tuple[int, int, int]]] = {}
+        for ph in self.phases():
+            by_group.setdefault(int(self.group[ph[0]]), []).append(ph)  # type: ignore[index]
+        out: list[list[tuple[int, int, int]]] = []
+        for phs in by_group.values():
+            phs.sort(key=lambda p: (p[1], p[2]))
+            cur = [phs[0]]
+            for ph in phs[1:]:
+                if ph[1] <= max(p[2] for p in cur):
+                    cur.append(ph)
+                else:
+                    out.append(cur)
+                    cur = [ph]
+            out.append(cur)
+        return out
 
     def phases(self) -> list[tuple[int, int, int]]:
         """(body column, start, stop) of every planted phase."""
@@ -352,6 +374,7 @@ class ContactSchedule:
             members = np.flatnonzero(group == gi)
             gmask = mask[:, members].any(axis=1)
             for a0, e0 in _runs(gmask):
+                prev: tuple[int, Array, Array] | None = None  # (body id, local, anchor)
                 # One planted point per segment of the run in which the same member is
                 # the lowest (heel, then toe): a foot rolls over onto its toes.
                 for a, e in _segments(np.argmin(rel[a0:e0, members], axis=1), opt.min_frames):
@@ -375,8 +398,18 @@ class ContactSchedule:
                     pin[a:e, b] = True
                     phase[a:e, b] = k
                     local[a:e, b] = loc
-                    anchor[a:e, b, :2] = x[:, :2].mean(axis=0)
+                    if prev is None:
+                        anchor[a:e, b, :2] = x[:, :2].mean(axis=0)
+                    else:
+                        # A later phase of the same run (the foot rolling from heel to
+                        # toe) is planted where the previous point's anchor puts it at
+                        # the hand-over frame: per-phase means of a foot that slides (the
+                        # very artifact) would make the foot jump at every hand-over.
+                        pb, ploc, panc = prev
+                        xp = ctx.xpos[a, pb] + R[a, pb] @ ploc
+                        anchor[a:e, b, :2] = panc + (x[0, :2] - xp[:2])
                     anchor[a:e, b, 2] = floor
+                    prev = (bid, loc, anchor[a, b, :2].copy())
                     snap[a:e, b] = (
                         float(np.mean(rel[a:e, members].min(axis=1))) <= opt.snap_rel * ctx.scale
                     )

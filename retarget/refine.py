@@ -501,11 +501,12 @@ def data_weight(model: mujoco.MjModel, qpos: Array, terms: list[Term], frames: i
 def anchors_from_tracks(
     model: mujoco.MjModel, qpos: Array, schedule: ContactSchedule, tracks: PointTargets
 ) -> ContactSchedule:
-    """``schedule`` with each planted point's anchor moved by the median horizontal
-    residual (target − prediction at ``qpos``) of the tracks on its limb end (tracks
-    whose dominant body is in the phase's contact group, or a body below it), over the
-    phase's frames. Tracks with a per-track weight below 0.5 (outliers) and unobserved
-    entries are left out; a phase without tracks keeps its anchor."""
+    """``schedule`` with each chain of planted points (:meth:`ContactSchedule.chains`)
+    moved by the median horizontal residual (target − prediction at ``qpos``) of the
+    tracks on its limb end (tracks whose dominant body is in the phase's contact group,
+    or a body below it), over the chain's frames. Tracks with a per-track weight below
+    0.5 (outliers) and unobserved entries are left out; a chain without tracks keeps its
+    anchors."""
     from retarget.optimize import Sweep
 
     sw = Sweep(model, threads=1)
@@ -532,13 +533,18 @@ def anchors_from_tracks(
                 a = int(model.body_parentid[a])
         below[int(gi)] = np.asarray(sorted(out), np.int64)
     anchor = schedule.anchor.copy()
-    for b, a, e in schedule.phases():
-        ks = np.flatnonzero(np.isin(dom, below[int(schedule.group[b])]))
+    for chain in schedule.chains():
+        # One correction per chain of phases (over all its frames): the chain's
+        # hand-over offsets, set by detection, stay as they are.
+        ks = np.flatnonzero(np.isin(dom, below[int(schedule.group[chain[0][0]])]))  # type: ignore[index]
         if not len(ks):
             continue
+        a, e = min(p[1] for p in chain), max(p[2] for p in chain)
         r = res[a:e][:, ks, :2][seen[a:e][:, ks]]
         if len(r):
-            anchor[a:e, b, :2] += np.median(r, axis=0)
+            shift = np.median(r, axis=0)
+            for b, pa, pe in chain:
+                anchor[pa:pe, b, :2] += shift
     return replace(schedule, anchor=anchor)
 
 

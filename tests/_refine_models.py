@@ -24,10 +24,18 @@ def biped() -> mujoco.MjModel:
     return biped_spec().compile()
 
 
-def biped_spec() -> mujoco.MjSpec:
-    """The MjSpec of :func:`biped` (for writing its XML)."""
+@functools.lru_cache(maxsize=1)
+def biped_with_toes() -> mujoco.MjModel:
+    """:func:`biped` whose feet end 9 cm ahead of the ankle in a toe body (hinge about
+    x, [-1, 1] rad; capsule 0.1 → 0.15 m along y) carrying a ``contact:toe_*`` site, so
+    that each limb end is a contact group of two bodies (heel and toe)."""
+    return biped_spec(toes=True).compile()
+
+
+def biped_spec(toes: bool = False) -> mujoco.MjSpec:
+    """The MjSpec of :func:`biped` (for writing its XML), or of :func:`biped_with_toes`."""
     spec = mujoco.MjSpec()
-    spec.modelname = "biped"
+    spec.modelname = "biped_toes" if toes else "biped"
     spec.add_numeric(name="act_phys_scale", data=[0.8], size=1)
     wb = spec.worldbody
     wb.add_geom(name="floor", type=_G.mjGEOM_PLANE, size=[0, 0, 0.05])
@@ -58,10 +66,20 @@ def biped_spec() -> mujoco.MjSpec:
         ft.add_geom(
             name=f"foot_{side}_g",
             type=_G.mjGEOM_CAPSULE,
-            fromto=[0, -0.03, -0.04, 0, 0.12, -0.04],
+            fromto=[0, -0.03, -0.04, 0, 0.09 if toes else 0.12, -0.04],
             size=[0.03, 0, 0],
         )
         ft.add_site(name=f"contact:foot_{side}", pos=[0, 0.04, -0.07])
+        if toes:
+            toe = ft.add_body(name=f"toe_{side}", pos=[0, 0.1, -0.04])
+            toe.add_joint(name=f"mtp_{side}", type=_J.mjJNT_HINGE, axis=[1, 0, 0], range=[-1, 1])
+            toe.add_geom(
+                name=f"toe_{side}_g",
+                type=_G.mjGEOM_CAPSULE,
+                fromto=[0, 0.0, 0, 0, 0.05, 0],
+                size=[0.03, 0, 0],
+            )
+            toe.add_site(name=f"contact:toe_{side}", pos=[0, 0.03, -0.03])
     spec.compiler.degree = False
     return spec
 
@@ -107,3 +125,28 @@ def two_capsules() -> mujoco.MjModel:
         name="b_g", type=_G.mjGEOM_CAPSULE, fromto=[-0.2, 0, 0, 0.2, 0, 0], size=[0.04, 0, 0]
     )
     return spec.compile()
+
+
+def rolling(T: int, pitch: float = 0.02) -> np.ndarray:
+    """(T, nq) :func:`biped_with_toes` standing on flat feet (knees bent as in
+    :func:`standing`) while the left foot rocks about x from ``pitch`` to ``-pitch``
+    rad, so that its lowest point passes from the heel (foot body) to the toe (toe body)
+    half way; each frame's root height puts the lowest geometry exactly on the floor."""
+    from retarget.constraints import GeometryPoints
+    from retarget.optimize import Sweep
+
+    m = biped_with_toes()
+    q = np.tile(m.qpos0, (T, 1))
+    q[:, 2] = STAND_Z
+    rock = np.linspace(pitch, -pitch, T)
+    for side in ("l", "r"):
+        knee, hip, ankle = (m.joint(f"{j}_{side}").qposadr[0] for j in ("knee", "hip", "ankle"))
+        q[:, knee] = 0.2
+        q[:, hip : hip + 4] = axis_angle_to_quat(np.array([-0.1, 0.0, 0.0]))
+        extra = rock if side == "l" else np.zeros(T)
+        rv = np.zeros((T, 3))
+        rv[:, 0] = -0.1 + extra
+        q[:, ankle : ankle + 4] = axis_angle_to_quat(rv)
+    low = GeometryPoints.from_model(m).lowest(Sweep(m, threads=1)(q, jac=False)).min(axis=1)
+    q[:, 2] -= low
+    return q

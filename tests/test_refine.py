@@ -8,12 +8,12 @@ import json
 import mujoco
 import numpy as np
 import pytest
-from _refine_models import biped, biped_spec, standing, two_capsules
+from _refine_models import biped, biped_spec, biped_with_toes, rolling, standing, two_capsules
 
 from act_phys.checks import check
 from act_phys.errors import InputError
 from act_phys.tracks import SkinPrior, Tracks
-from retarget.constraints import GeometryPoints, JointLimits
+from retarget.constraints import ContactSchedule, GeometryPoints, JointLimits
 from retarget.kinematics import PointSet
 from retarget.optimize import Sweep, Tangent, solve
 from retarget.refine import Keypoints, RefineOptions, build_problem, refine
@@ -49,6 +49,27 @@ def test_sliding_contact_is_planted():
     slide_mm = c.series["slide_speed"] / FPS * 1000.0
     assert c.series["in_contact"][2:-2].all()
     assert slide_mm[c.series["in_contact"]].max() < 1.0
+
+
+def test_dragged_foot_rolling_heel_to_toe_is_planted_through_the_hand_over():
+    # The left foot rocks from heel to toe while the whole body slides 3 mm/frame: its
+    # contact has two phases, on the foot (heel) and on the toe. Planted at their own
+    # phase means, the two points would be 3 mm x 12 frames further apart than the foot
+    # allows, and the foot would jump by that at the hand-over (17 mm/frame measured
+    # before the chain's anchors were made consistent).
+    m = biped_with_toes()
+    T = 24
+    q = rolling(T)
+    q[:, 1] += 0.003 * np.arange(T)
+    s = ContactSchedule.detect(m, q, FPS)
+    left = [c for c in s.chains() if s.names[c[0][0]] == "foot_l"]
+    assert len(left) == 1 and [s.names[b] for b, _, _ in left[0]] == ["foot_l", "toe_l"]
+    res = refine(m, q, FPS, options=QUIET)
+    c = check(m, res.qpos, FPS).families["contact"]
+    slide_mm = c.series["slide_speed"] / FPS * 1000.0
+    ic = c.series["in_contact"]
+    assert ic.all()
+    assert slide_mm[ic].max() < 1.0
 
 
 def test_hinge_past_its_limit_ends_inside_it():
