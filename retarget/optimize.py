@@ -288,17 +288,17 @@ class TreeStructure:
         """(T, nv, nv) dof-space Hessian of a symmetric twist-space Hessian (T, 6nb, 6nb).
 
         ``Hxi`` (body ``b`` at rows/columns ``6b:6b+6``) is consumed. With ``S`` the
-        subtree-sum operator, ``C = S H Sᵀ = S (S H)ᵀ`` because ``H`` is symmetric, so
-        both sums run over contiguous row blocks; the dof expansion ``Dᵀ C D`` is two
-        loops of batched (T, n_b, 6) @ (T, 6, ·) products over row blocks."""
+        subtree-sum operator and ``D`` the dof expansion, ``W = Dᵀ S H`` (a sum over
+        contiguous row blocks, then batched (T, n_b, 6) @ (T, 6, 6nb) products), and
+        ``Dᵀ S H Sᵀ D = Dᵀ S Wᵀ`` because ``H`` is symmetric: the second pass runs over
+        the row blocks of ``Wᵀ`` (6nb × nv), never transposing the larger ``H``."""
         T = Hxi.shape[0]
         self._row_sums(Hxi)
-        C = np.ascontiguousarray(np.swapaxes(Hxi, 1, 2))
-        self._row_sums(C)
-        W = np.empty((T, self.nv, C.shape[2]))
+        W = np.empty((T, self.nv, Hxi.shape[2]))
         for b, lo, hi in self._spans:
-            np.matmul(cdof[:, lo:hi], C[:, 6 * b : 6 * b + 6], out=W[:, lo:hi])
+            np.matmul(cdof[:, lo:hi], Hxi[:, 6 * b : 6 * b + 6], out=W[:, lo:hi])
         Wt = np.ascontiguousarray(np.swapaxes(W, 1, 2))
+        self._row_sums(Wt)
         H = np.empty((T, self.nv, self.nv))
         for b, lo, hi in self._spans:
             np.matmul(cdof[:, lo:hi], Wt[:, 6 * b : 6 * b + 6], out=H[:, lo:hi])
