@@ -255,15 +255,16 @@ class TreeStructure:
         # Bodies that carry dofs and their (contiguous) dof ranges.
         self._spans = [(int(b), int(adr[b]), int(adr[b] + num[b])) for b in np.flatnonzero(num > 0)]
         self._children_first = [b for b in range(self.nb - 1, 0, -1)]
-        # (nb, nv) 0/1: which dofs belong to each body (to sum dof twists per body).
-        own = np.zeros((self.nb, self.nv))
-        own[self.dof_body, np.arange(self.nv)] = 1.0
-        self._own = own
-        # (nb, nv) bool: dof j moves body b (j acts on b or an ancestor of b).
+        # (nb, nv) 0/1: which dofs belong to each body.
+        own = np.zeros((self.nb, self.nv), bool)
+        own[self.dof_body, np.arange(self.nv)] = True
+        # (nb, nv) bool: dof j moves body b (j acts on b or an ancestor of b); as
+        # floats, for twists by one matrix product.
         anc = np.zeros((self.nb, self.nv), bool)
         for b in range(1, self.nb):
-            anc[b] = anc[self.parent[b]] | (own[b] > 0)
+            anc[b] = anc[self.parent[b]] | own[b]
         self.ancestors = anc
+        self._anc_f = anc.astype(np.float64)
 
     # -------------------------------------------------------------------- sums
     def subtree_sum(self, x: Array, axis: int) -> Array:
@@ -320,10 +321,9 @@ class TreeStructure:
 
     def twists(self, delta: Array, cdof: Array) -> Array:
         """(T, nb, 6) body twists ``ξ_b = Σ_{j ∈ anc(b)} cdof_j δ_j`` of (T, nv) delta."""
-        own = np.einsum("bj,tjk->tbk", self._own, cdof * delta[:, :, None])
-        for b in range(1, self.nb):
-            own[:, b] += own[:, self.parent[b]]
-        return own
+        # One BLAS product with the (nb, nv) ancestor indicator: the sum over each
+        # body's ancestor dofs, without a Python loop down the tree.
+        return np.matmul(self._anc_f, cdof * delta[:, :, None])
 
 
 # =========================================================================== kinematics
