@@ -35,7 +35,10 @@ model's ``act_phys_scale``, about a leg length):
   :func:`data_weight`): gait content is below 5 Hz, capture jitter and track noise
   above; 4 Hz fought the contact phases' onsets in the benchmark;
 - contacts detected on the input (:meth:`ContactSchedule.detect`), planted points
-  moved by their limb's tracks (:func:`anchors_from_tracks`);
+  moved by their limb's tracks (:func:`anchors_from_tracks`), one shift for each chain
+  of phases that hand over within one contact (heel, then toe), so that the hand-overs
+  stay where detection put them (per-phase shifts made a dragged fox paw jump at each
+  one: 0.76 mm/frame of skating left, against 0.08 with one shift per chain);
 - constraint tolerance unit 1e-3 s (1 mm) and 1e-3 rad; self-collision pairs detected
   within max(0.01 s, 5 mm) and held 0.5 mm apart;
 - windows of 64 frames overlapping by 16 (:mod:`retarget.windows`), two chains of them
