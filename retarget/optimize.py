@@ -986,7 +986,12 @@ class SolverOptions:
         working-set violation (tolerance units) at which they stop.
     activation : satisfied inequalities within this many tolerance units of their
         bound join the working set at a linearisation (with those active at the last
-        one); violated ones join only if the step leaves them violated.
+        one); violated ones join only if the step leaves them violated. A row in the
+        working set that should lift off its bound moves away only slowly (its
+        curvature damps the step), so with 0.5 a solve to tight tolerances stops 0.4 %
+        above the optimum IPOPT finds on tests/test_refine_vs_ipopt.py, and with 0 it
+        reaches it; 0.5 is the default because on the benchmark 0 left more
+        penetration (0.4 mm against 0.0–0.2) and more skating on the fox float case.
     ftol : relative decrease of the merit, or relative change of the objective with no
         dof moving more than ``xtol``, below which (with constraints met) the solve
         stops.
@@ -1499,9 +1504,16 @@ class _Solver:
                 h_try = self._infeasibility(groups, fr_try)
                 # Accept a lower merit, or (a filter) markedly less infeasibility without
                 # a markedly higher objective: far from feasibility the merit is ruled
-                # by multipliers that are still being found.
+                # by multipliers that are still being found. Not near feasibility (no
+                # row violated by more than ctol): there the filter would trade real
+                # objective for violations already within tolerance.
                 if np.isfinite(merit1) and (
-                    merit1 <= merit0 or (h_try <= 0.9 * h0 and f_try <= f + 0.1 * abs(f) + 1.0)
+                    merit1 <= merit0
+                    or (
+                        h0 > self.o.ctol**2
+                        and h_try <= 0.9 * h0
+                        and f_try <= f + 0.1 * abs(f) + 1.0
+                    )
                 ):
                     accepted = True
                     break
