@@ -26,7 +26,9 @@ Artifacts (act_phys.corrupt.inject, middle half of the clip unless the artifact 
     skate 0.05 s, penetrate 0.03 s, float 0.05 s, limit 0.3 rad, selfpen 0.02 s (the
     middle quarter when the injector cannot hold it over the middle half),
     jitter 0.05 rad (s: the character's scale); "clean" refines the ground truth itself
-    (with its noisy tracks): the noise floor of the method.
+    (with its noisy tracks): the noise floor of the method. The ``gt exact-tr`` row
+    refines the ground truth with the same tracks without their noise: what the
+    smoothness and the contacts alone change (the MPJPE floor without track noise).
 
 For every clip and artifact the table gives, for the corrupted input, the refined
 motion and the per-frame IK baseline (retarget.ik.solve_ik to the surface tracks, each
@@ -220,17 +222,37 @@ class Clip:
         self.prep = float(np.mean(np.linalg.norm(self._pos(res.qpos) - self._pos(q_raw), axis=-1)))
         self.qpos = res.qpos
         motion = self.jm.to_motion(self.qpos, self.fps)
+        self._motion = motion
         if self.asset is not None:
             syn = synthesize_tracks(
                 self.asset, motion, n=256, noise_mm=5.0, distractors=10, seed=2, occlusion_stride=2
             )
             self.tracks, self.skin, self.distractor = syn.tracks, syn.skin_prior, syn.is_distractor
         else:
+            self._rng_state = rng.bit_generator.state
             self.tracks, self.skin = cmu_tracks(motion, self.jm, self.model, rng)
             self.distractor = np.arange(self.tracks.num_tracks) >= self.tracks.num_tracks - 10
         # Track error is measured on the surface tracks only (distractors follow nothing).
         self.eval_tracks = self.tracks.replace(valid=self.tracks.valid & ~self.distractor)
         self.setup = time.perf_counter() - t0
+
+    def exact_tracks(self):
+        """The same tracks (points, occlusion, dropout, distractors) without their noise."""
+        if self.asset is not None:
+            from act_phys.synthetic_tracks import synthesize_tracks
+
+            return synthesize_tracks(
+                self.asset,
+                self._motion,
+                n=256,
+                noise_mm=0.0,
+                distractors=10,
+                seed=2,
+                occlusion_stride=2,
+            ).tracks
+        rng = np.random.default_rng()
+        rng.bit_generator.state = self._rng_state
+        return cmu_tracks(self._motion, self.jm, self.model, rng, noise=0.0)[0]
 
     def _pos(self, q):
         from retarget.optimize import Sweep
@@ -345,6 +367,18 @@ def quality(clips, artifacts, frames):
             f"{name:8s} {'-':10s} {'gt':8s} {fmt(gt)}   prep {clip.setup:.0f} s, "
             f"cleaning moved joints {clip.prep * 1000:.1f} mm, excluded pairs {clip.excluded}"
         )
+        # The floor of the MPJPE column: the ground truth refined with its tracks
+        # without their noise (what the smoothness and the contacts alone change).
+        exact = refine(
+            clip.model,
+            clip.qpos,
+            clip.fps,
+            tracks=clip.exact_tracks(),
+            skin=clip.skin,
+            joint_map=clip.jm,
+            options=RefineOptions(reports=False),
+        )
+        print(f"{name:8s} {'gt':10s} {'exact-tr':8s} {fmt(clip.metrics(exact.qpos))}")
         for art in artifacts:
             try:
                 qc, mask, bodies = corrupt(clip, art)
