@@ -198,6 +198,9 @@ class ContactSchedule:
     snap : (T, B) bool, pinned frames in which the group's lowest geometry is held at
         floor height (a phase hovering higher is planted but keeps its height)
     floor : floor height, m
+    hold : (T, B) bool, pinned frames in which the planted point is also held still
+        horizontally (default: all of them; a phase the tracks show sliding, as a
+        snake's body does, keeps its height rows only)
     """
 
     bodies: NDArray[np.int64]
@@ -210,6 +213,7 @@ class ContactSchedule:
     floor: float = 0.0
     names: tuple[str, ...] = field(default=())
     group: NDArray[np.int64] | None = None
+    hold: NDArray[np.bool_] | None = None
 
     def __post_init__(self) -> None:
         T, B = np.shape(self.in_contact)
@@ -234,6 +238,10 @@ class ContactSchedule:
         pin = np.asarray(self.pin, bool)
         object.__setattr__(self, "pin", pin)
         object.__setattr__(self, "snap", np.asarray(self.snap, bool) & pin)
+        hold = pin if self.hold is None else np.asarray(self.hold, bool)
+        if hold.shape != (T, B):
+            raise InputError(f"ContactSchedule.hold must be {(T, B)}, got {hold.shape}")
+        object.__setattr__(self, "hold", hold & pin)
 
     @property
     def num_frames(self) -> int:
@@ -249,12 +257,13 @@ class ContactSchedule:
             local=self.local[s],
             anchor=self.anchor[s],
             snap=self.snap[s],
+            hold=self.hold[s],  # type: ignore[index]
         )
 
     def chains(self) -> list[list[tuple[int, int, int]]]:
-        """Phases (as :meth:`phases`) grouped into chains: the phases of one group whose
-        frames touch or overlap follow each other in time (a foot rolling from heel to
-        toe), and :meth:`detect` plants each at the previous one's hand-over position."""
+        """Phases (as :meth:`phases`) grouped into chains: the phases of one group each
+        of which starts at the frame the previous one stops (a foot rolling from heel to
+        toe); :meth:`detect` plants each at the previous one's hand-over position."""
         by_group: dict[int, list[tuple[int, int, int]]] = {}
         for ph in self.phases():
             by_group.setdefault(int(self.group[ph[0]]), []).append(ph)  # type: ignore[index]
@@ -263,7 +272,7 @@ class ContactSchedule:
             phs.sort(key=lambda p: (p[1], p[2]))
             cur = [phs[0]]
             for ph in phs[1:]:
-                if ph[1] <= max(p[2] for p in cur):
+                if ph[1] == cur[-1][2]:
                     cur.append(ph)
                 else:
                     out.append(cur)
@@ -374,7 +383,8 @@ class ContactSchedule:
             members = np.flatnonzero(group == gi)
             gmask = mask[:, members].any(axis=1)
             for a0, e0 in _runs(gmask):
-                prev: tuple[int, Array, Array] | None = None  # (body id, local, anchor)
+                # The previous phase of this run: (body id, local, anchor, stop frame).
+                prev: tuple[int, Array, Array, int] | None = None
                 # One planted point per segment of the run in which the same member is
                 # the lowest (heel, then toe): a foot rolls over onto its toes.
                 for a, e in _segments(np.argmin(rel[a0:e0, members], axis=1), opt.min_frames):
@@ -398,18 +408,19 @@ class ContactSchedule:
                     pin[a:e, b] = True
                     phase[a:e, b] = k
                     local[a:e, b] = loc
-                    if prev is None:
+                    if prev is None or prev[3] != a:
                         anchor[a:e, b, :2] = x[:, :2].mean(axis=0)
                     else:
-                        # A later phase of the same run (the foot rolling from heel to
-                        # toe) is planted where the previous point's anchor puts it at
-                        # the hand-over frame: per-phase means of a foot that slides (the
-                        # very artifact) would make the foot jump at every hand-over.
-                        pb, ploc, panc = prev
+                        # A phase that takes over from the previous one at this frame
+                        # (the foot rolling from heel to toe) is planted where the
+                        # previous point's anchor puts it at the hand-over: per-phase
+                        # means of a foot that slides (the very artifact) would make the
+                        # foot jump there. After a gap the limb end may have moved.
+                        pb, ploc, panc, _ = prev
                         xp = ctx.xpos[a, pb] + R[a, pb] @ ploc
                         anchor[a:e, b, :2] = panc + (x[0, :2] - xp[:2])
                     anchor[a:e, b, 2] = floor
-                    prev = (bid, loc, anchor[a, b, :2].copy())
+                    prev = (bid, loc, anchor[a, b, :2].copy(), e)
                     snap[a:e, b] = (
                         float(np.mean(rel[a:e, members].min(axis=1))) <= opt.snap_rel * ctx.scale
                     )
@@ -419,7 +430,11 @@ class ContactSchedule:
 
 def _segments(label: NDArray[np.int64], min_len: int) -> list[tuple[int, int]]:
     """Runs of equal ``label``, runs shorter than ``min_len`` merged into the previous
-    (or next) one; returns half-open (start, stop) covering ``range(len(label))``."""
+    (or next) one; returns half-open (start, stop) covering ``range(len(label))``.
+
+    Neighbours may carry the same label after a merge; they stay apart (joining them
+    made a snake's planted segments lie longer and its penetration repair stall) and
+    :meth:`ContactSchedule.detect` chains them instead."""
     n = len(label)
     if n == 0:
         return []
@@ -496,7 +511,7 @@ class ContactConstraint(Constraint):
 
     def _spec(self, fr: Frames) -> PointRowSpec:
         s = self.schedule
-        t, b = np.nonzero(s.pin)
+        t, b = np.nonzero(s.hold)
         n = len(t)
         body = s.bodies[b]
         frames, bodies, locals_, normals, offsets = [], [], [], [], []
@@ -568,7 +583,7 @@ class ContactConstraint(Constraint):
     def linearize(self, fr: Frames) -> Rows:
         spec = self._spec(fr)
         s = self.schedule
-        t, b = np.nonzero(s.pin)
+        t, b = np.nonzero(s.hold)
         B = len(s.bodies)
         base = (t * B + b) * 3
         zt, zg, *_ = self._z_rows(fr)

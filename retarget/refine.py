@@ -88,6 +88,7 @@ __all__ = [
     "build_problem",
     "data_weight",
     "refine",
+    "slides_from_tracks",
 ]
 
 Array = NDArray[np.float64]
@@ -124,10 +125,13 @@ class RefineOptions:
         ``self_collision_margin_rel`` (detection distance, fraction of scale),
         ``self_collision_clearance`` (m), ``tolerance_rel`` (tolerance unit of point
         constraints, fraction of scale), ``anchors``: where a contact phase's planted
-        point goes — "input" (its mean position in the input), "tracks" (its mean
-        position after a first pass that follows the tracks without contact
-        constraints; the input's own foot position may be the artifact) or "auto"
-        ("tracks" when there are tracks).
+        point goes — "input" (its mean position in the input), "tracks" (that moved by
+        its limb's tracks, :func:`anchors_from_tracks`; the input's own foot position
+        may be the artifact) or "auto" ("tracks" when there are tracks);
+        ``slide_from_tracks``: with tracks, a phase whose tracks show its planted point
+        sliding faster than the checks' skate speed keeps only its height rows
+        (:func:`slides_from_tracks`: a snake slides on its belly; skating the tracks
+        themselves show is followed, not removed).
     Solver
         ``optimize_slides``: the slide joints ``mjcf.build`` adds (``<body>_tx/_ty/_tz``)
         carry a character's animated bone translations (squash and stretch); by default
@@ -160,6 +164,7 @@ class RefineOptions:
     self_collision_clearance: float = 5e-4
     tolerance_rel: float = 1e-3
     anchors: str = "auto"
+    slide_from_tracks: bool = True
     optimize_slides: bool | None = None
     window: int | None = 64
     overlap: int = 16
@@ -261,6 +266,10 @@ class RefineResult:
                 "bodies": list(self.contacts.names),
                 "contact_frames": [int(x) for x in self.contacts.in_contact.sum(axis=0)],
                 "phases": len(self.contacts.phases()),
+                "sliding_phases": sum(
+                    not self.contacts.hold[a, b]  # type: ignore[index]
+                    for b, a, _ in self.contacts.phases()
+                ),
             }
         for name in ("report_before", "report_after"):
             r = getattr(self, name)
@@ -501,15 +510,15 @@ def data_weight(model: mujoco.MjModel, qpos: Array, terms: list[Term], frames: i
     return np.maximum(d, 1e-12)
 
 
-def anchors_from_tracks(
+def _limb_residuals(
     model: mujoco.MjModel, qpos: Array, schedule: ContactSchedule, tracks: PointTargets
-) -> ContactSchedule:
-    """``schedule`` with each chain of planted points (:meth:`ContactSchedule.chains`)
-    moved by the median horizontal residual (target − prediction at ``qpos``) of the
-    tracks on its limb end (tracks whose dominant body is in the phase's contact group,
-    or a body below it), over the chain's frames. Tracks with a per-track weight below
-    0.5 (outliers) and unobserved entries are left out; a chain without tracks keeps its
-    anchors."""
+) -> tuple[Any, Array, NDArray[np.bool_], dict[int, NDArray[np.int64]]]:
+    """(kinematics at ``qpos``, (T, K, 3) track residuals target − prediction, (T, K)
+    usable entries, {group: the tracks on its limb end}) for the functions below.
+
+    A limb end's tracks are those whose dominant body is in the contact group or below
+    it; usable entries are observed, on tracks whose per-track weight is at least 0.5
+    (not outliers)."""
     from retarget.optimize import Sweep
 
     sw = Sweep(model, threads=1)
@@ -518,28 +527,39 @@ def anchors_from_tracks(
     finally:
         sw.close()
     pts = tracks.points
-    res = tracks.targets - pts.positions(fr)  # (T, K, 3)
+    res = tracks.targets - pts.positions(fr)
     seen = tracks.weights > 0
     if tracks.track_weight is not None:
         seen = seen & (tracks.track_weight[None, :] >= 0.5)
     dom = pts.bodies[np.arange(len(pts)), np.argmax(pts.weights, axis=1)]
-    below = {}
-    for gi in np.unique(schedule.group):
+    limb: dict[int, NDArray[np.int64]] = {}
+    for gi in np.unique(schedule.group):  # type: ignore[arg-type]
         members = {int(b) for b in schedule.bodies[schedule.group == gi]}
-        out = set()
+        below = set()
         for b in range(1, model.nbody):
             a = b
             while a > 0:
                 if a in members:
-                    out.add(b)
+                    below.add(b)
                     break
                 a = int(model.body_parentid[a])
-        below[int(gi)] = np.asarray(sorted(out), np.int64)
+        limb[int(gi)] = np.flatnonzero(np.isin(dom, sorted(below)))
+    return fr, res, seen, limb
+
+
+def anchors_from_tracks(
+    model: mujoco.MjModel, qpos: Array, schedule: ContactSchedule, tracks: PointTargets
+) -> ContactSchedule:
+    """``schedule`` with each chain of planted points (:meth:`ContactSchedule.chains`)
+    moved by the median horizontal residual (target − prediction at ``qpos``) of the
+    tracks on its limb end, over the chain's frames (tracks as in
+    :func:`_limb_residuals`); a chain without tracks keeps its anchors."""
+    _, res, seen, limb = _limb_residuals(model, qpos, schedule, tracks)
     anchor = schedule.anchor.copy()
     for chain in schedule.chains():
         # One correction per chain of phases (over all its frames): the chain's
         # hand-over offsets, set by detection, stay as they are.
-        ks = np.flatnonzero(np.isin(dom, below[int(schedule.group[chain[0][0]])]))  # type: ignore[index]
+        ks = limb[int(schedule.group[chain[0][0]])]  # type: ignore[index]
         if not len(ks):
             continue
         a, e = min(p[1] for p in chain), max(p[2] for p in chain)
@@ -549,6 +569,44 @@ def anchors_from_tracks(
             for b, pa, pe in chain:
                 anchor[pa:pe, b, :2] += shift
     return replace(schedule, anchor=anchor)
+
+
+def slides_from_tracks(
+    model: mujoco.MjModel,
+    qpos: Array,
+    schedule: ContactSchedule,
+    tracks: PointTargets,
+    fps: float,
+    speed: float,
+) -> ContactSchedule:
+    """``schedule`` with the phases whose tracks slide no longer held still horizontally
+    (:attr:`ContactSchedule.hold`; their height rows stay).
+
+    The planted point's path by the tracks is its position at ``qpos`` plus, per
+    frame, the median horizontal residual of its limb end's tracks
+    (:func:`_limb_residuals`); a phase slides when that path's least-squares velocity
+    exceeds ``speed`` (m/s). A dragged foot whose tracks stand still is held; a snake's
+    body, which the tracks show sliding, is not."""
+    fr, res, seen, limb = _limb_residuals(model, qpos, schedule, tracks)
+    hold = schedule.hold.copy()  # type: ignore[union-attr]
+    for b, a, e in schedule.phases():
+        ks = limb[int(schedule.group[b])]  # type: ignore[index]
+        if not len(ks):
+            continue
+        t = np.arange(a, e)
+        x = fr.points(t, np.full(e - a, schedule.bodies[b]), schedule.local[a:e, b])[:, :2]
+        ok = seen[a:e][:, ks]
+        have = ok.any(axis=1)
+        if have.sum() < 3:
+            continue
+        r = np.array([np.median(res[a + i, ks[ok[i]], :2], axis=0) for i in np.flatnonzero(have)])
+        path = x[have] + r
+        tt = t[have] / fps
+        tc = tt - tt.mean()
+        v = (tc @ (path - path.mean(axis=0))) / (tc @ tc)
+        if float(np.linalg.norm(v)) > speed:
+            hold[a:e, b] = False
+    return replace(schedule, hold=hold)
 
 
 def _frames_of(term: Term, idx: NDArray[np.int64]) -> Term:
@@ -684,6 +742,11 @@ def refine(
         # planted point by what its limb's tracks say.
         term = next(t for t in problem.terms if isinstance(t, PointTargets) and t.name == "tracks")
         schedule = anchors_from_tracks(model, problem.qpos, schedule, term)
+        if opt.slide_from_tracks:
+            from act_phys.checks.base import CheckOptions
+
+            v = CheckOptions().skate_speed_rel * float(info["scale"])
+            schedule = slides_from_tracks(model, problem.qpos, schedule, term, fps, v)
         cons = tuple(
             ContactConstraint(schedule, c.geometry, scale=c.scale)
             if isinstance(c, ContactConstraint)

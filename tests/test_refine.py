@@ -136,6 +136,38 @@ def test_clean_motion_with_its_tracks_is_left_alone():
     assert res.objective_after["tracks"] <= res.objective_before["tracks"] + 1e-6
 
 
+def test_a_slide_the_tracks_show_is_followed_and_one_they_deny_is_removed():
+    m = biped()
+    T = 24
+    still = standing(T)
+    sliding = still.copy()
+    sliding[:, 1] += 0.01 * np.arange(T)  # 10 mm/frame = 0.3 m/s, over the 0.16 skate speed
+
+    def slide_mm(q):
+        c = check(m, q, FPS).families["contact"]
+        return c.series["slide_speed"][c.series["in_contact"]].mean() / FPS * 1000.0
+
+    # Tracks that slide with the input: the feet keep only their height rows, and the
+    # refined motion keeps sliding with its tracks.
+    tracks, skin = _tracks_on(m, sliding, np.random.default_rng(2))
+    res = refine(m, sliding, FPS, tracks=tracks, skin=skin, options=QUIET)
+    assert res.contacts.pin.any() and not res.contacts.hold.any()
+    assert res.to_dict()["contacts"]["sliding_phases"] == len(res.contacts.phases())
+    assert slide_mm(res.qpos) > 9.0
+    # Tracks that stand still under the same sliding input (a dragged character): the
+    # feet are held, and the refined motion stands with its tracks.
+    tracks, skin = _tracks_on(m, still, np.random.default_rng(2))
+    res = refine(m, sliding, FPS, tracks=tracks, skin=skin, options=QUIET)
+    assert res.contacts.hold[res.contacts.pin].all()
+    assert slide_mm(res.qpos) < 1.0
+    # The option off: held whatever the tracks say.
+    tracks, skin = _tracks_on(m, sliding, np.random.default_rng(2))
+    off = RefineOptions(reports=False, window=None, slide_from_tracks=False)
+    res = refine(m, sliding, FPS, tracks=tracks, skin=skin, options=off)
+    assert res.contacts.hold[res.contacts.pin].all()
+    assert slide_mm(res.qpos) < 1.0
+
+
 def test_windows_agree_with_one_window():
     m = biped()
     T = 40
