@@ -13,8 +13,10 @@ Ground truth
     backward speed), the body pairs that already interpenetrate in it excluded from
     collision (they are capsule-fitting overlaps, not artifacts), and then made
     physically valid by refine itself against its own noise-free tracks (planted feet,
-    nothing below the floor). That cleaned clip is the ground truth; how far it is from
-    the raw clip is printed (``prep``).
+    nothing below the floor; the feet are planted even where the raw clip's tracks
+    slide, ``slide_from_tracks=False``, except on the snake, which slides on its
+    belly). That cleaned clip is the ground truth; how far it is from the raw clip is
+    printed (``prep``).
 
 Tracks
     Asset clips: synthetic tracks of the skinned mesh (act_phys.synthetic_tracks: 256
@@ -217,7 +219,11 @@ class Clip:
             tracks=ctracks,
             skin=cskin,
             joint_map=self.jm,
-            options=RefineOptions(reports=False, self_collision=False),
+            # Feet planted whatever the raw clip's tracks say (an in-place loop slides
+            # them by construction); the snake has no feet and slides on its belly.
+            options=RefineOptions(
+                reports=False, self_collision=False, slide_from_tracks=name == "snake"
+            ),
         )
         self.prep = float(np.mean(np.linalg.norm(self._pos(res.qpos) - self._pos(q_raw), axis=-1)))
         self.qpos = res.qpos

@@ -198,9 +198,9 @@ class ContactSchedule:
     snap : (T, B) bool, pinned frames in which the group's lowest geometry is held at
         floor height (a phase hovering higher is planted but keeps its height)
     floor : floor height, m
-    hold : (T, B) bool, pinned frames in which the planted point is also held still
-        horizontally (default: all of them; a phase the tracks show sliding, as a
-        snake's body does, keeps its height rows only)
+    hold : (T, B) bool, pinned frames whose contact rows apply (default: all of them;
+        a phase the tracks show sliding, as a snake's body does, is left to the floor
+        inequality and its tracks)
     """
 
     bodies: NDArray[np.int64]
@@ -553,7 +553,11 @@ class ContactConstraint(Constraint):
         low = g.lowest(fr) if len(g) else np.zeros((T, 0))
         for gi in np.unique(grp):
             members = np.flatnonzero(grp == gi)
-            frames = np.flatnonzero(s.snap[:, members].any(axis=1))  # type: ignore[index]
+            # Held frames only: an equality on whichever point is lowest, without the
+            # horizontal rows, lets that point flip between iterations (a sliding phase
+            # keeps the floor inequality, and its tracks say its height).
+            held = s.snap & s.hold  # type: ignore[operator]
+            frames = np.flatnonzero(held[:, members].any(axis=1))
             if not len(frames):
                 continue
             cand = np.concatenate([self._cand[i] for i in members])
@@ -563,7 +567,7 @@ class ContactConstraint(Constraint):
                 out_l.append(g.local[pick])
                 out_o.append(-s.floor - g.radius[pick])
             else:
-                first = members[np.argmax(s.snap[frames][:, members], axis=1)]  # type: ignore[index]
+                first = members[np.argmax(held[frames][:, members], axis=1)]
                 out_b.append(s.bodies[first])
                 out_l.append(s.local[frames, first])
                 out_o.append(np.full(len(frames), -s.floor))

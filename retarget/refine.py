@@ -129,7 +129,8 @@ class RefineOptions:
         its limb's tracks, :func:`anchors_from_tracks`; the input's own foot position
         may be the artifact) or "auto" ("tracks" when there are tracks);
         ``slide_from_tracks``: with tracks, a phase whose tracks show its planted point
-        sliding faster than the checks' skate speed keeps only its height rows
+        sliding faster than the checks' skate speed drops its contact rows (the floor
+        inequality stays)
         (:func:`slides_from_tracks`: a snake slides on its belly; skating the tracks
         themselves show is followed, not removed).
     Solver
@@ -579,8 +580,8 @@ def slides_from_tracks(
     fps: float,
     speed: float,
 ) -> ContactSchedule:
-    """``schedule`` with the phases whose tracks slide no longer held still horizontally
-    (:attr:`ContactSchedule.hold`; their height rows stay).
+    """``schedule`` with the phases whose tracks slide no longer held
+    (:attr:`ContactSchedule.hold`: no contact rows; the floor inequality still applies).
 
     The planted point's path by the tracks is its position at ``qpos`` plus, per
     frame, the median horizontal residual of its limb end's tracks

@@ -147,7 +147,7 @@ def test_a_slide_the_tracks_show_is_followed_and_one_they_deny_is_removed():
         c = check(m, q, FPS).families["contact"]
         return c.series["slide_speed"][c.series["in_contact"]].mean() / FPS * 1000.0
 
-    # Tracks that slide with the input: the feet keep only their height rows, and the
+    # Tracks that slide with the input: the feet lose their contact rows, and the
     # refined motion keeps sliding with its tracks.
     tracks, skin = _tracks_on(m, sliding, np.random.default_rng(2))
     res = refine(m, sliding, FPS, tracks=tracks, skin=skin, options=QUIET)
