@@ -586,8 +586,9 @@ def slides_from_tracks(
     The planted point's path by the tracks is its position at ``qpos`` plus, per
     frame, the median horizontal residual of its limb end's tracks
     (:func:`_limb_residuals`); a phase slides when that path's least-squares velocity
-    exceeds ``speed`` (m/s). A dragged foot whose tracks stand still is held; a snake's
-    body, which the tracks show sliding, is not."""
+    exceeds ``speed`` (m/s) by one standard error. A dragged foot whose
+    tracks stand still is held; a snake's body, which the tracks show sliding, is
+    not."""
     fr, res, seen, limb = _limb_residuals(model, qpos, schedule, tracks)
     hold = schedule.hold.copy()  # type: ignore[union-attr]
     for b, a, e in schedule.phases():
@@ -604,8 +605,17 @@ def slides_from_tracks(
         path = x[have] + r
         tt = t[have] / fps
         tc = tt - tt.mean()
-        v = (tc @ (path - path.mean(axis=0))) / (tc @ tc)
-        if float(np.linalg.norm(v)) > speed:
+        dev = path - path.mean(axis=0)
+        v = (tc @ dev) / (tc @ tc)
+        # The velocity's standard error from the fit's scatter (track noise over a
+        # short phase): a slide must stand out of it by one, or a planted foot with a
+        # few noisy tracks is let go (the bird's dragged foot: 0.8 mm/frame of skating
+        # left when held, 11.8 when let go). Not by two or three: the snake's short
+        # belly phases were then held, and refine left its tracks by 130 mm.
+        n = len(tt)
+        scatter = dev - tc[:, None] * v[None, :]
+        se = np.sqrt(float(np.sum(scatter**2)) / (2 * max(n - 2, 1)) / float(tc @ tc))
+        if float(np.linalg.norm(v)) > speed + se:
             hold[a:e, b] = False
     return replace(schedule, hold=hold)
 
