@@ -988,7 +988,7 @@ class SolverOptions:
         bound join the working set at a linearisation (with those active at the last
         one); violated ones join only if the step leaves them violated. A row in the
         working set that should lift off its bound moves away only slowly (its
-        curvature damps the step), so with 0.5 a solve to tight tolerances stops 0.4 %
+        curvature damps the step), so with 0.5 a solve to tight tolerances stops 0.3 %
         above the optimum IPOPT finds on tests/test_refine_vs_ipopt.py, and with 0 it
         reaches it; 0.5 is the default because on the benchmark 0 left more
         penetration (0.4 mm against 0.0–0.2) and more skating on the fox float case.

@@ -113,7 +113,7 @@ def test_default_working_set_rule_stops_near_the_optimum():
     # The default rule also starts satisfied rows within 0.5 tolerance units of their
     # bound in the working set (fewer working-set changes on the benchmark): a row that
     # should lift off then moves only slowly, and the solve stops short. Measured here:
-    # 0.4 % above the optimum after 41 iterations; the bound documents it.
+    # 0.26 % above the optimum after 41 iterations; the bound documents it.
     m, ref, body, local, targets = _case()
     problem, geom = _ours(m, ref, body, local, targets)
     _, f_ip = _ipopt(m, ref, body, local, targets, geom)
