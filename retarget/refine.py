@@ -132,7 +132,10 @@ class RefineOptions:
         sliding faster than the checks' skate speed drops its contact rows (the floor
         inequality stays)
         (:func:`slides_from_tracks`: a snake slides on its belly; skating the tracks
-        themselves show is followed, not removed).
+        themselves show is followed, not removed); ``redetect_depth_rel`` (fraction of
+        scale, None: never): with tracks, an input whose geometry sinks deeper than
+        this below the floor has its contacts detected on a first pass that follows
+        the tracks without contacts, not on the input itself.
     Solver
         ``optimize_slides``: the slide joints ``mjcf.build`` adds (``<body>_tx/_ty/_tz``)
         carry a character's animated bone translations (squash and stretch); by default
@@ -166,6 +169,7 @@ class RefineOptions:
     tolerance_rel: float = 1e-3
     anchors: str = "auto"
     slide_from_tracks: bool = True
+    redetect_depth_rel: float | None = 0.1
     optimize_slides: bool | None = None
     window: int | None = 64
     overlap: int = 16
@@ -743,6 +747,60 @@ def refine(
             bar.refresh()
 
     schedule: ContactSchedule | None = info["contacts"]
+    contact_ref = problem.qpos  # the pose the schedule's anchors come from
+    geometry = info["geometry"]
+    if (
+        contacts is None
+        and tracks is not None
+        and schedule is not None
+        and len(schedule.bodies)
+        and opt.redetect_depth_rel is not None
+        and len(geometry)
+    ):
+        # An input sunk far into the floor (a limb driven through it) makes detection
+        # plant whatever lies lowest where it lies: those phases fight the tracks and
+        # the solve fails (spider selfpen: 90 mm off its tracks). Detect on a first
+        # pass that follows the tracks without contacts instead.
+        sw = __import__("retarget.optimize", fromlist=["Sweep"]).Sweep(model, threads=1)
+        try:
+            low = geometry.lowest(sw(problem.qpos, jac=False))
+        finally:
+            sw.close()
+        if float(info["floor"]) - float(low.min()) > opt.redetect_depth_rel * info["scale"]:
+            first = refine(
+                model,
+                qpos,
+                fps,
+                tracks=tracks,
+                skin=info["skin"],
+                contacts=False,
+                joint_map=joint_map,
+                keypoints=keypoints,
+                init=init,
+                options=replace(opt, reports=False, self_collision=False, progress=False),
+            )
+            contact_ref = first.qpos
+            schedule = ContactSchedule.detect(
+                model,
+                first.qpos,
+                fps,
+                floor=float(info["floor"]),
+                scale=float(info["scale"]),
+                options=opt.contact,
+            )
+            problem = Problem(
+                model,
+                problem.qpos,
+                problem.fps,
+                problem.terms,
+                tuple(
+                    ContactConstraint(schedule, c.geometry, scale=c.scale)
+                    if isinstance(c, ContactConstraint)
+                    else c
+                    for c in problem.constraints
+                ),
+                frozen=problem.frozen,
+            )
     anchors = opt.anchors
     if anchors == "auto":
         anchors = "tracks" if tracks is not None else "input"
@@ -752,12 +810,12 @@ def refine(
         # The input's own foot position may be the artifact (a dragged foot): move each
         # planted point by what its limb's tracks say.
         term = next(t for t in problem.terms if isinstance(t, PointTargets) and t.name == "tracks")
-        schedule = anchors_from_tracks(model, problem.qpos, schedule, term)
+        schedule = anchors_from_tracks(model, contact_ref, schedule, term)
         if opt.slide_from_tracks:
             from act_phys.checks.base import CheckOptions
 
             v = CheckOptions().skate_speed_rel * float(info["scale"])
-            schedule = slides_from_tracks(model, problem.qpos, schedule, term, fps, v)
+            schedule = slides_from_tracks(model, contact_ref, schedule, term, fps, v)
         cons = tuple(
             ContactConstraint(schedule, c.geometry, scale=c.scale)
             if isinstance(c, ContactConstraint)
