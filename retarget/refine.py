@@ -748,6 +748,7 @@ def refine(
 
     schedule: ContactSchedule | None = info["contacts"]
     contact_ref = problem.qpos  # the pose the schedule's anchors come from
+    redetect_s: float | None = None
     geometry = info["geometry"]
     if (
         contacts is None
@@ -780,6 +781,7 @@ def refine(
                 options=replace(opt, reports=False, self_collision=False, progress=False),
             )
             contact_ref = first.qpos
+            redetect_s = float(first.solver["solve_s"])
             schedule = ContactSchedule.detect(
                 model,
                 first.qpos,
@@ -857,6 +859,11 @@ def refine(
         for k, v in p.stats.items():
             stats[k] = stats.get(k, 0.0) + float(v)
     stats["solve_s"] = float(sum(p.stats.get("seconds", 0.0) for p in passes))
+    # The tracks-only pass whose pose the contacts were detected on, if there was one.
+    stats["contacts_redetected"] = redetect_s is not None
+    if redetect_s is not None:
+        stats["redetect_s"] = redetect_s
+        stats["solve_s"] += redetect_s
     stats["frames_per_s"] = (
         problem.num_frames / stats["solve_s"] if stats["solve_s"] > 0 else float("inf")
     )

@@ -168,6 +168,27 @@ def test_a_slide_the_tracks_show_is_followed_and_one_they_deny_is_removed():
     assert slide_mm(res.qpos) < 1.0
 
 
+def test_contacts_of_an_input_sunk_deep_are_detected_on_its_tracks():
+    m = biped()
+    T = 20
+    still = standing(T)
+    tracks, skin = _tracks_on(m, still, np.random.default_rng(3))
+    for depth, redetected in ((0.02, False), (0.2, True)):  # scale 0.8: threshold 0.08 m
+        sunk = still.copy()
+        sunk[:, 2] -= depth
+        res = refine(m, sunk, FPS, tracks=tracks, skin=skin, options=QUIET)
+        assert res.solver["contacts_redetected"] is redetected
+        assert _lowest(m, res.qpos) >= -1e-4
+        # Both feet planted in every frame, where the tracks stand.
+        assert res.contacts.pin.any(axis=1).all() and res.contacts.hold.any(axis=1).all()
+        fr = Sweep(m, threads=1)(res.qpos, jac=False)
+        ref = Sweep(m, threads=1)(still, jac=False)
+        assert np.abs(fr.xpos[:, 1:] - ref.xpos[:, 1:]).max() < 2e-3
+    off = RefineOptions(reports=False, window=None, redetect_depth_rel=None)
+    res = refine(m, sunk, FPS, tracks=tracks, skin=skin, options=off)
+    assert res.solver["contacts_redetected"] is False
+
+
 def test_windows_agree_with_one_window():
     m = biped()
     T = 40
