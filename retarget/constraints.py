@@ -551,12 +551,12 @@ class ContactConstraint(Constraint):
         T = s.num_frames
         out_t, out_g, out_b, out_l, out_o = [], [], [], [], []
         low = g.lowest(fr) if len(g) else np.zeros((T, 0))
+        # Held frames only: an equality on whichever point is lowest, without the
+        # horizontal rows, lets that point flip between iterations (a sliding phase
+        # keeps the floor inequality, and its tracks say its height).
+        held = s.snap & s.hold  # type: ignore[operator]
         for gi in np.unique(grp):
             members = np.flatnonzero(grp == gi)
-            # Held frames only: an equality on whichever point is lowest, without the
-            # horizontal rows, lets that point flip between iterations (a sliding phase
-            # keeps the floor inequality, and its tracks say its height).
-            held = s.snap & s.hold  # type: ignore[operator]
             frames = np.flatnonzero(held[:, members].any(axis=1))
             if not len(frames):
                 continue

@@ -69,7 +69,7 @@ from retarget.constraints import (
     SelfCollision,
 )
 from retarget.kinematics import PointSet
-from retarget.optimize import Constraint, Problem, Solution, SolverOptions, Term
+from retarget.optimize import Constraint, Frames, Problem, Solution, SolverOptions, Sweep, Term
 from retarget.terms import (
     BlendedPoints,
     Closeness,
@@ -481,28 +481,29 @@ def build_problem(
     problem = Problem(model, q, fps, tuple(terms), tuple(cons), frozen=frozen)
     # Per-track robust weights from the whole clip at the input, shared by all windows
     # (so every window and every report evaluates the same objective).
-    sw = __import__("retarget.optimize", fromlist=["Sweep"]).Sweep(model, threads=1)
-    try:
-        fr = sw(q, jac=False)
-    finally:
-        sw.close()
+    fr = _frames_at(model, q)
     for t in problem.terms:
         t.prepare(fr)
     return problem, info
 
 
+def _frames_at(model: mujoco.MjModel, qpos: ArrayLike, jac: bool = False) -> Frames:
+    """Kinematics of ``qpos`` (T, nq) by a one-off single-threaded sweep."""
+    sw = Sweep(model, threads=1)
+    try:
+        return sw(np.asarray(qpos, dtype=np.float64), jac=jac)
+    finally:
+        sw.close()
+
+
 def data_weight(model: mujoco.MjModel, qpos: Array, terms: list[Term], frames: int = 32) -> Array:
     """(nv,) mean over (up to ``frames`` evenly spaced) frames of the diagonal of the
     terms' Gauss–Newton Hessian at ``qpos`` (weight per dof, 1 / (m or rad)²)."""
-    from retarget.optimize import NormalEquations, Sweep, TreeStructure
+    from retarget.optimize import NormalEquations, TreeStructure
 
     T = qpos.shape[0]
     idx = np.unique(np.linspace(0, T - 1, min(frames, T)).round().astype(int))
-    sw = Sweep(model, threads=1)
-    try:
-        fr = sw(qpos, jac=True)
-    finally:
-        sw.close()
+    fr = _frames_at(model, qpos, jac=True)
     sub = fr.slice(0, T)
     sub = type(sub)(sub.qpos[idx], sub.xpos[idx], sub.xmat[idx], sub.cdof[idx], sub.com[idx])  # type: ignore[index]
     ne = NormalEquations(len(idx), TreeStructure(model))
@@ -517,20 +518,14 @@ def data_weight(model: mujoco.MjModel, qpos: Array, terms: list[Term], frames: i
 
 def _limb_residuals(
     model: mujoco.MjModel, qpos: Array, schedule: ContactSchedule, tracks: PointTargets
-) -> tuple[Any, Array, NDArray[np.bool_], dict[int, NDArray[np.int64]]]:
+) -> tuple[Frames, Array, NDArray[np.bool_], dict[int, NDArray[np.int64]]]:
     """(kinematics at ``qpos``, (T, K, 3) track residuals target − prediction, (T, K)
     usable entries, {group: the tracks on its limb end}) for the functions below.
 
     A limb end's tracks are those whose dominant body is in the contact group or below
     it; usable entries are observed, on tracks whose per-track weight is at least 0.5
     (not outliers)."""
-    from retarget.optimize import Sweep
-
-    sw = Sweep(model, threads=1)
-    try:
-        fr = sw(np.asarray(qpos, dtype=np.float64), jac=False)
-    finally:
-        sw.close()
+    fr = _frames_at(model, qpos)
     pts = tracks.points
     res = tracks.targets - pts.positions(fr)
     seen = tracks.weights > 0
@@ -762,11 +757,7 @@ def refine(
         # plant whatever lies lowest where it lies: those phases fight the tracks and
         # the solve fails (spider selfpen: 90 mm off its tracks). Detect on a first
         # pass that follows the tracks without contacts instead.
-        sw = __import__("retarget.optimize", fromlist=["Sweep"]).Sweep(model, threads=1)
-        try:
-            low = geometry.lowest(sw(problem.qpos, jac=False))
-        finally:
-            sw.close()
+        low = geometry.lowest(_frames_at(model, problem.qpos))
         if float(info["floor"]) - float(low.min()) > opt.redetect_depth_rel * info["scale"]:
             first = refine(
                 model,
