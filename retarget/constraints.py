@@ -263,16 +263,19 @@ class ContactSchedule:
     def chains(self) -> list[list[tuple[int, int, int]]]:
         """Phases (as :meth:`phases`) grouped into chains: the phases of one group each
         of which starts at the frame the previous one stops (a foot rolling from heel to
-        toe); :meth:`detect` plants each at the previous one's hand-over position."""
+        toe), both held (:attr:`hold`); :meth:`detect` plants each at the previous one's
+        hand-over position. A phase that is not held is a chain of its own."""
         by_group: dict[int, list[tuple[int, int, int]]] = {}
         for ph in self.phases():
             by_group.setdefault(int(self.group[ph[0]]), []).append(ph)  # type: ignore[index]
+        held = self.hold
         out: list[list[tuple[int, int, int]]] = []
         for phs in by_group.values():
             phs.sort(key=lambda p: (p[1], p[2]))
             cur = [phs[0]]
             for ph in phs[1:]:
-                if ph[1] == cur[-1][2]:
+                prev = cur[-1]
+                if ph[1] == prev[2] and held[ph[1], ph[0]] and held[prev[1], prev[0]]:  # type: ignore[index]
                     cur.append(ph)
                 else:
                     out.append(cur)
@@ -289,6 +292,44 @@ class ContactSchedule:
                 f = np.flatnonzero(ph == k)
                 out.append((b, int(f[0]), int(f[-1]) + 1))
         return out
+
+    def with_hold(
+        self, hold: NDArray[np.bool_], model: mujoco.MjModel, qpos: ArrayLike
+    ) -> ContactSchedule:
+        """The same phases with :attr:`hold` replaced by ``hold`` (T, B).
+
+        A held phase that :meth:`detect` planted by the hand-over from a phase that is
+        now let go, and the held phases chained after it, move together so that it
+        sits at the mean position of its planted point along ``qpos`` (T, nq): the
+        anchor of a point that slides does not say where the hand-over is (a snake's
+        belly: chained through five sliding phases, a planted segment ended 0.3 m from
+        its tracks)."""
+        from retarget.optimize import Sweep
+
+        new = replace(self, hold=np.asarray(hold, bool))
+        ends = {}
+        for b, _a, e in self.phases():
+            ends.setdefault((int(self.group[b]), e), []).append(b)  # type: ignore[index]
+        rebase = [
+            c
+            for c in new.chains()
+            if new.hold[c[0][1], c[0][0]]  # type: ignore[index]
+            and any(
+                not new.hold[c[0][1] - 1, pb]  # type: ignore[index]
+                for pb in ends.get((int(self.group[c[0][0]]), c[0][1]), [])  # type: ignore[index]
+            )
+        ]
+        if not rebase:
+            return new
+        fr = Sweep(model, threads=1)(np.asarray(qpos, dtype=np.float64), jac=False)
+        anchor = new.anchor.copy()
+        for chain in rebase:
+            b, a, e = chain[0]
+            x = fr.points(np.arange(a, e), np.full(e - a, self.bodies[b]), self.local[a:e, b])
+            shift = x[:, :2].mean(axis=0) - anchor[a, b, :2]
+            for pb, pa, pe in chain:
+                anchor[pa:pe, pb, :2] += shift
+        return replace(new, anchor=anchor)
 
     def with_anchors_from(self, model: mujoco.MjModel, qpos: ArrayLike) -> ContactSchedule:
         """The same phases and points with each anchor re-estimated as the phase mean of

@@ -129,8 +129,9 @@ class RefineOptions:
         its limb's tracks, :func:`anchors_from_tracks`; the input's own foot position
         may be the artifact) or "auto" ("tracks" when there are tracks);
         ``slide_from_tracks``: with tracks, a phase whose tracks show its planted point
-        sliding faster than the checks' skate speed drops its contact rows (the floor
-        inequality stays)
+        sliding faster than the checks' skate speed, or carried further than
+        ``slide_travel_rel`` (fraction of scale, None: speed only), drops its contact
+        rows (the floor inequality stays)
         (:func:`slides_from_tracks`: a snake slides on its belly; skating the tracks
         themselves show is followed, not removed); ``redetect_depth_rel`` (fraction of
         scale, None: never): with tracks, an input whose geometry sinks deeper than
@@ -169,6 +170,7 @@ class RefineOptions:
     tolerance_rel: float = 1e-3
     anchors: str = "auto"
     slide_from_tracks: bool = True
+    slide_travel_rel: float | None = 0.02
     redetect_depth_rel: float | None = 0.1
     optimize_slides: bool | None = None
     window: int | None = 64
@@ -194,6 +196,10 @@ class RefineOptions:
             raise InputError(
                 f"RefineOptions.smooth_cutoff_hz must be > 0 or None, got {self.smooth_cutoff_hz!r}"
             )
+        for name in ("slide_travel_rel", "redetect_depth_rel"):
+            v = getattr(self, name)
+            if v is not None and not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+                raise InputError(f"RefineOptions.{name} must be > 0 or None, got {v!r}")
         if self.anchors not in ("auto", "input", "tracks"):
             raise InputError(
                 f"RefineOptions.anchors must be 'auto', 'input' or 'tracks', got {self.anchors!r}"
@@ -578,6 +584,7 @@ def slides_from_tracks(
     tracks: PointTargets,
     fps: float,
     speed: float,
+    travel: float | None = None,
 ) -> ContactSchedule:
     """``schedule`` with the phases whose tracks slide no longer held
     (:attr:`ContactSchedule.hold`: no contact rows; the floor inequality still applies).
@@ -585,9 +592,12 @@ def slides_from_tracks(
     The planted point's path by the tracks is its position at ``qpos`` plus, per
     frame, the median horizontal residual of its limb end's tracks
     (:func:`_limb_residuals`); a phase slides when that path's least-squares velocity
-    exceeds ``speed`` (m/s) by one standard error. A dragged foot whose
-    tracks stand still is held; a snake's body, which the tracks show sliding, is
-    not."""
+    exceeds ``speed`` (m/s) by one standard error, or, with ``travel`` (m), when the
+    path's spread about its mean, beyond its noise, is that of a uniform slide longer
+    than ``travel`` (a snake's belly creeping slower than ``speed``, or a head that
+    sways with no net velocity). A dragged foot whose tracks stand still is held; a
+    snake's body, which the tracks show sliding, is not. A held phase that took over
+    from one now let go is re-planted (:meth:`ContactSchedule.with_hold`)."""
     fr, res, seen, limb = _limb_residuals(model, qpos, schedule, tracks)
     hold = schedule.hold.copy()  # type: ignore[union-attr]
     for b, a, e in schedule.phases():
@@ -616,7 +626,20 @@ def slides_from_tracks(
         se = np.sqrt(float(np.sum(scatter**2)) / (2 * max(n - 2, 1)) / float(tc @ tc))
         if float(np.linalg.norm(v)) > speed + se:
             hold[a:e, b] = False
-    return replace(schedule, hold=hold)
+            continue
+        if travel is None or n < 4:
+            continue
+        # A slower slide, or a sway with no net velocity, that still carries the point
+        # further than ``travel``: the path's spread about its mean beyond the per-frame
+        # noise (from second differences, which smooth motion barely has: iid noise of
+        # mean square s2 gives 6 s2) exceeds a uniform slide of ``travel`` (mean
+        # square travel² / 12), and the sampling error of the spread by three.
+        spread2 = float(np.mean(np.sum(dev**2, axis=1)))
+        noise2 = float(np.mean(np.sum(np.diff(path, 2, axis=0) ** 2, axis=1))) / 6.0
+        excess = spread2 - noise2
+        if excess > travel**2 / 12.0 and excess > 3.0 * np.sqrt(2.0 / n) * noise2:
+            hold[a:e, b] = False
+    return schedule.with_hold(hold, model, qpos)
 
 
 def _frames_of(term: Term, idx: NDArray[np.int64]) -> Term:
@@ -803,12 +826,15 @@ def refine(
         # The input's own foot position may be the artifact (a dragged foot): move each
         # planted point by what its limb's tracks say.
         term = next(t for t in problem.terms if isinstance(t, PointTargets) and t.name == "tracks")
-        schedule = anchors_from_tracks(model, contact_ref, schedule, term)
+        # Slides first: a phase let go ends its chain, and each chain gets its own shift.
         if opt.slide_from_tracks:
             from act_phys.checks.base import CheckOptions
 
             v = CheckOptions().skate_speed_rel * float(info["scale"])
-            schedule = slides_from_tracks(model, contact_ref, schedule, term, fps, v)
+            rel = opt.slide_travel_rel
+            travel = None if rel is None else rel * float(info["scale"])
+            schedule = slides_from_tracks(model, contact_ref, schedule, term, fps, v, travel)
+        schedule = anchors_from_tracks(model, contact_ref, schedule, term)
         cons = tuple(
             ContactConstraint(schedule, c.geometry, scale=c.scale)
             if isinstance(c, ContactConstraint)

@@ -72,6 +72,41 @@ def test_dragged_foot_rolling_heel_to_toe_is_planted_through_the_hand_over():
     assert slide_mm[ic].max() < 1.0
 
 
+def test_a_held_phase_after_one_let_go_is_planted_at_its_own_position():
+    # The heel-to-toe chain of the dragged rolling foot. Chained, the toe is planted
+    # where the heel's anchor (its phase mean) puts it at the hand-over: half the heel
+    # phase's slide behind the toe's own path. With the heel let go (its tracks slide),
+    # that anchor says nothing, and the toe must sit at its own mean position.
+    m = biped_with_toes()
+    T = 24
+    q = rolling(T)
+    q[:, 1] += 0.003 * np.arange(T)
+    s = ContactSchedule.detect(m, q, FPS)
+    (chain,) = [c for c in s.chains() if s.names[c[0][0]] == "foot_l"]
+    (heel_b, ha, he), (toe_b, ta, te) = chain
+    fr = Sweep(m, threads=1)(q, jac=False)
+    toe_path = fr.points(
+        np.arange(ta, te), np.full(te - ta, s.bodies[toe_b]), s.local[ta:te, toe_b]
+    )
+    own = toe_path[:, :2].mean(axis=0)
+    # Chained, the toe lags its own mean by the slide from the heel phase's middle to
+    # the toe phase's (3 mm/frame along y; the rocking moves the points by 1.5 mm more).
+    lag = own[1] - s.anchor[ta, toe_b, 1]
+    assert abs(lag - 0.003 * (te - ta - 1 + he - ha - 1) / 2) < 2e-3
+    hold = s.hold.copy()
+    hold[ha:he, heel_b] = False
+    r = s.with_hold(hold, m, q)
+    assert np.allclose(r.anchor[ta:te, toe_b, :2], own, atol=1e-9)
+    assert not r.hold[ha:he, heel_b].any() and r.hold[ta:te, toe_b].all()
+    # The heel is its own chain now; every other anchor is untouched.
+    assert [(heel_b, ha, he)] in r.chains() and [(toe_b, ta, te)] in r.chains()
+    other = np.ones(s.anchor.shape[:2], bool)
+    other[ta:te, toe_b] = False
+    assert np.array_equal(r.anchor[other], s.anchor[other])
+    # Nothing let go: the same schedule.
+    assert np.array_equal(s.with_hold(s.hold, m, q).anchor, s.anchor)
+
+
 def test_hinge_past_its_limit_ends_inside_it():
     m = biped()
     q = standing(24)
@@ -166,6 +201,44 @@ def test_a_slide_the_tracks_show_is_followed_and_one_they_deny_is_removed():
     res = refine(m, sliding, FPS, tracks=tracks, skin=skin, options=off)
     assert res.contacts.hold[res.contacts.pin].all()
     assert slide_mm(res.qpos) < 1.0
+
+
+def test_a_slow_slide_the_tracks_show_over_a_long_way_is_followed():
+    # 3 mm/frame = 0.09 m/s, under the 0.16 m/s skate speed, but 69 mm over the clip:
+    # further than the 16 mm (2 % of the 0.8 m scale) a planted point may be carried.
+    m = biped()
+    T = 24
+    slow = standing(T)
+    slow[:, 1] += 0.003 * np.arange(T)
+    tracks, skin = _tracks_on(m, slow, np.random.default_rng(4))
+    res = refine(m, slow, FPS, tracks=tracks, skin=skin, options=QUIET)
+    assert res.contacts.pin.any() and not res.contacts.hold.any()
+    fr = Sweep(m, threads=1)(res.qpos, jac=False)
+    ref = Sweep(m, threads=1)(slow, jac=False)
+    assert np.abs(fr.xpos[:, 1:] - ref.xpos[:, 1:]).max() < 1e-3
+    # By speed alone it is held, and the feet stand at the middle of their slide.
+    speed_only = RefineOptions(reports=False, window=None, slide_travel_rel=None)
+    res = refine(m, slow, FPS, tracks=tracks, skin=skin, options=speed_only)
+    assert res.contacts.hold[res.contacts.pin].all()
+    # A sway with no net velocity (30 mm back and forth, the least-squares slope ~0):
+    # its spread says the point moves.
+    sway = standing(T)
+    sway[:, 1] += 0.03 * np.cos(2 * np.pi * np.arange(T) / (T - 1))
+    tracks, skin = _tracks_on(m, sway, np.random.default_rng(4))
+    assert not refine(m, sway, FPS, tracks=tracks, skin=skin, options=QUIET).contacts.hold.any()
+    res = refine(m, sway, FPS, tracks=tracks, skin=skin, options=speed_only)
+    assert res.contacts.hold[res.contacts.pin].all()
+    # Tracks that stand still (5 mm noise on 40 tracks) keep the feet held.
+    still = standing(T)
+    tracks, skin = _tracks_on(m, still, np.random.default_rng(4))
+    noisy = Tracks(
+        tracks.positions + np.random.default_rng(5).normal(0, 0.005, tracks.positions.shape),
+        fps=FPS,
+    )
+    res = refine(m, slow, FPS, tracks=noisy, skin=skin, options=QUIET)
+    assert res.contacts.hold[res.contacts.pin].all()
+    with pytest.raises(InputError, match="slide_travel_rel"):
+        RefineOptions(slide_travel_rel=0.0)
 
 
 def test_contacts_of_an_input_sunk_deep_are_detected_on_its_tracks():
