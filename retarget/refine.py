@@ -21,7 +21,11 @@ model's ``act_phys_scale``, about a leg length):
 - tracks: σ = 0.01 s (1 cm on a 1 m character: a tracker's noise), Huber at 2σ per
   observation, per-track Geman–McClure weights at 3σ of a track's 25th-percentile
   residual over the clip (distractors follow no joint and lose their influence; an
-  artifact over up to three quarters of the frames does not);
+  artifact over up to three quarters of the frames does not), where a track that keeps
+  its distances to the other tracks on its body counts as agreeing
+  (:meth:`retarget.terms.PointTargets.consensus_residuals`: a snake's tail bent into
+  the floor in the frames its tracks were seen kept none of them, and refine left it
+  there, 24 mm off its tracks against 9.7 now);
 - closeness: 0.05 s position-equivalent per dof (a joint's rotation scale is that over
   its lever, :func:`retarget.terms.dof_levers`, at most 0.05 rad so that small distal
   bodies are not spun to satisfy a constraint), to the input projected onto the joint
@@ -367,6 +371,7 @@ def _track_term(
         huber=opt.track_huber,
         outlier=opt.track_outlier,
         name="tracks",
+        rigid_consensus=True,
     )
     return term, skin
 

@@ -31,6 +31,7 @@ low-pass filter of the reference with that cut-off.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -269,6 +270,10 @@ class PointTargets(Term):
         frames), in σ (None: no per-track weights). The scale actually used is
         ``max(outlier, 2.5 · median over tracks)``, so that a motion far from all its
         tracks (a large corruption, poor anchors) does not reject them all.
+    rigid_consensus : judge each point for ``outlier`` by whether it keeps its distances
+        to the other points on its body (:meth:`consensus_residuals`), not by its
+        residual: a limb corrupted in the very frames its tracks are seen would
+        otherwise lose them all.
     name : term name in reports
     """
 
@@ -283,6 +288,7 @@ class PointTargets(Term):
         outlier: float | None = None,
         name: str = "points",
         track_weight: Array | None = None,
+        rigid_consensus: bool = False,
     ) -> None:
         y = np.asarray(targets, dtype=np.float64)
         K = len(points)
@@ -307,6 +313,7 @@ class PointTargets(Term):
         self.track_weight = (
             None if track_weight is None else np.asarray(track_weight, dtype=np.float64)
         )
+        self.rigid_consensus = bool(rigid_consensus)
 
     def slice(self, start: int, stop: int) -> PointTargets:
         return PointTargets(
@@ -318,7 +325,51 @@ class PointTargets(Term):
             outlier=self.outlier,
             name=self.name,
             track_weight=self.track_weight,
+            rigid_consensus=self.rigid_consensus,
         )
+
+    def dominant_bodies(self) -> NDArray[np.int64]:
+        """(K,) the body of each point's largest blend weight."""
+        pts = self.points
+        return pts.bodies[np.arange(len(pts)), np.argmax(pts.weights, axis=1)]
+
+    def consensus_residuals(self, fr: Frames) -> Array:
+        """(T, K) how far (in σ) each observed point is from agreeing with the motion or
+        with the others on its body: the smaller of its residual norm and the median,
+        over the other observed points with the same dominant body, of the change of
+        their distance (target distance − predicted distance). A rigid body keeps its
+        distances however wrong its pose is, so the points on a limb the input has
+        bent away all agree, and a distractor does not (a drift across a line of
+        collinear points changes their distances only to second order). A point with
+        fewer than two such neighbours in a frame gets its residual norm; 0 where not
+        observed."""
+        x = self.points.positions(fr)
+        y = self.targets
+        seen = self.weights > 0
+        out = np.linalg.norm(x - y, axis=-1) / self.sigma
+        if not self.rigid_consensus:
+            return out * seen
+        dom = self.dominant_bodies()
+        for b in np.unique(dom):
+            ks = np.flatnonzero(dom == b)
+            if len(ks) < 3:
+                continue
+            v = seen[:, ks]
+            dy = np.linalg.norm(y[:, ks, None] - y[:, None, ks], axis=-1)
+            dx = np.linalg.norm(x[:, ks, None] - x[:, None, ks], axis=-1)
+            pair = v[:, :, None] & v[:, None, :]
+            pair[:, np.arange(len(ks)), np.arange(len(ks))] = False
+            dev = np.where(pair, np.abs(dy - dx), np.nan)
+            ok = pair.sum(axis=2) >= 2
+            if not ok.any():
+                continue
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                med = np.nanmedian(dev, axis=2) / self.sigma
+            sub = out[:, ks]
+            sub[ok] = np.minimum(sub[ok], med[ok])
+            out[:, ks] = sub
+        return out * seen
 
     def residual_norms(self, fr: Frames) -> Array:
         """(T, K) |x − target| / σ (0 where not observed)."""
@@ -331,8 +382,9 @@ class PointTargets(Term):
         self.track_weight = self.track_weights(fr)
 
     def track_weights(self, fr: Frames) -> Array:
-        """(K,) per-track Geman–McClure weights of the median residual at ``fr``."""
-        s = self.residual_norms(fr)
+        """(K,) per-track Geman–McClure weights of the low-quantile residual at ``fr``
+        (against the neighbourhood's consensus, :meth:`consensus_residuals`)."""
+        s = self.consensus_residuals(fr)
         seen = self.weights > 0
         # A low quantile, not the median: an artifact may corrupt half the clip (the
         # tracks on it are right there, the motion is not), a distractor drifts off in

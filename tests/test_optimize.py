@@ -443,3 +443,54 @@ def test_bad_input_and_solver_failure():
         solve(Problem(m, standing(3), 30.0, (Broken(), Closeness(m, standing(3), 0.1))))
     assert err.value.status == "non_finite"
     assert "broken" in err.value.residuals
+
+
+def test_tracks_on_a_limb_bent_away_keep_their_weight_and_a_distractor_loses_it():
+    # Six tracks on the left shin, a seventh on the shin that drifts off
+    # (a distractor). The input's left knee is bent 0.6 rad away from where the tracks
+    # were made, in the frames the tracks are seen: judged by their residuals, every
+    # shin track would look like an outlier; by the distances between them (a rigid
+    # body keeps its distances), only the distractor does.
+    rng = np.random.default_rng(14)
+    m = biped()
+    T = 20
+    true = standing(T)
+    bent = true.copy()
+    knee = m.joint("knee_l").qposadr[0]
+    bent[:, knee] += 0.6
+    shin = m.body("shin_l").id
+    K = 7
+    local = np.column_stack(
+        (rng.uniform(-0.04, 0.04, K), rng.uniform(-0.04, 0.04, K), rng.uniform(-0.35, -0.05, K))
+    )
+    # And 14 tracks elsewhere that the input gets right (so the population's typical
+    # residual stays small and the outlier scale is the 3 σ asked for).
+    rest = np.repeat([m.body(n).id for n in ("pelvis", "thigh_r", "shin_r", "foot_r")], 4)[:14]
+    local = np.concatenate((local, rng.uniform(-0.05, 0.05, (14, 3))))
+    body = np.concatenate((np.full(K, shin), rest))
+    pts = BlendedPoints(body[:, None], local[:, None, :], np.ones((K + 14, 1)))
+    tgt = pts.positions(Sweep(m, threads=1)(true, jac=False))
+    # The distractor drifts 0.6 m down along the shin, so that its distances to the
+    # others change about as fast as it moves (every one of 14 seeds tried passes).
+    tgt[:, 6] += np.linspace(0, 0.6, T)[:, None] * np.array([0.0, 0.0, -1.0])
+    vis = np.ones((T, K + 14))
+    fr = Sweep(m, threads=1)(bent, jac=False)
+    sigma = 0.01
+    plain = PointTargets(pts, tgt, vis, sigma=sigma, outlier=3.0)
+    rigid = PointTargets(pts, tgt, vis, sigma=sigma, outlier=3.0, rigid_consensus=True)
+    # Shin points 5–35 cm below the knee move 3–17 cm: all rejected by residual.
+    assert plain.track_weights(fr)[:6].max() < 0.3
+    w = rigid.track_weights(fr)
+    assert w[:6].min() > 0.99 and w[6] < 0.05 and w[7:].min() > 0.99
+    # The statistic itself: exact distances give 0 for the six in the first frame
+    # (the distractor has not moved yet), and the distractor's is large at the end
+    # (the smaller of its residual and the median change of its distances).
+    d = rigid.consensus_residuals(fr)
+    assert d[0, :6].max() < 1e-9
+    assert d[-1, 6] * sigma > 0.1
+    assert np.all(d <= plain.residual_norms(fr) + 1e-12)
+    # Fewer than two visible neighbours: the plain residual.
+    vis1 = np.zeros((T, K + 14))
+    vis1[:, :2] = 1.0
+    lone = PointTargets(pts, tgt, vis1, sigma=sigma, rigid_consensus=True)
+    assert np.allclose(lone.consensus_residuals(fr)[:, :2], plain.residual_norms(fr)[:, :2])
