@@ -221,8 +221,13 @@ class Clip:
             joint_map=self.jm,
             # Feet planted whatever the raw clip's tracks say (an in-place loop slides
             # them by construction); the snake has no feet and slides on its belly.
+            # Noise-free tracks without distractors need no outlier weights (which
+            # would also make the ground truth move with refine's outlier scheme).
             options=RefineOptions(
-                reports=False, self_collision=False, slide_from_tracks=name == "snake"
+                reports=False,
+                self_collision=False,
+                slide_from_tracks=name == "snake",
+                track_outlier=None,
             ),
         )
         self.prep = float(np.mean(np.linalg.norm(self._pos(res.qpos) - self._pos(q_raw), axis=-1)))

@@ -51,18 +51,23 @@ def test_sliding_contact_is_planted():
     assert slide_mm[c.series["in_contact"]].max() < 1.0
 
 
+def _dragged_rolling(T: int = 24):
+    """(model, qpos, detected schedule, chains of the left foot) of :func:`rolling`
+    with the whole body dragged 3 mm/frame along y."""
+    m = biped_with_toes()
+    q = rolling(T)
+    q[:, 1] += 0.003 * np.arange(T)
+    s = ContactSchedule.detect(m, q, FPS)
+    return m, q, s, [c for c in s.chains() if s.names[c[0][0]] == "foot_l"]
+
+
 def test_dragged_foot_rolling_heel_to_toe_is_planted_through_the_hand_over():
     # The left foot rocks from heel to toe while the whole body slides 3 mm/frame: its
     # contact has two phases, on the foot (heel) and on the toe. Planted at their own
     # phase means, the two points would be 3 mm x 12 frames further apart than the foot
     # allows, and the foot would jump by that at the hand-over (17 mm/frame measured
     # before the chain's anchors were made consistent).
-    m = biped_with_toes()
-    T = 24
-    q = rolling(T)
-    q[:, 1] += 0.003 * np.arange(T)
-    s = ContactSchedule.detect(m, q, FPS)
-    left = [c for c in s.chains() if s.names[c[0][0]] == "foot_l"]
+    m, q, s, left = _dragged_rolling()
     assert len(left) == 1 and [s.names[b] for b, _, _ in left[0]] == ["foot_l", "toe_l"]
     res = refine(m, q, FPS, options=QUIET)
     c = check(m, res.qpos, FPS).families["contact"]
@@ -77,12 +82,7 @@ def test_a_held_phase_after_one_let_go_is_planted_at_its_own_position():
     # where the heel's anchor (its phase mean) puts it at the hand-over: half the heel
     # phase's slide behind the toe's own path. With the heel let go (its tracks slide),
     # that anchor says nothing, and the toe must sit at its own mean position.
-    m = biped_with_toes()
-    T = 24
-    q = rolling(T)
-    q[:, 1] += 0.003 * np.arange(T)
-    s = ContactSchedule.detect(m, q, FPS)
-    (chain,) = [c for c in s.chains() if s.names[c[0][0]] == "foot_l"]
+    m, q, s, (chain,) = _dragged_rolling()
     (heel_b, ha, he), (toe_b, ta, te) = chain
     fr = Sweep(m, threads=1)(q, jac=False)
     toe_path = fr.points(
