@@ -293,19 +293,15 @@ class ContactSchedule:
                 out.append((b, int(f[0]), int(f[-1]) + 1))
         return out
 
-    def with_hold(
-        self, hold: NDArray[np.bool_], model: mujoco.MjModel, qpos: ArrayLike
-    ) -> ContactSchedule:
+    def with_hold(self, hold: NDArray[np.bool_], frames: Frames) -> ContactSchedule:
         """The same phases with :attr:`hold` replaced by ``hold`` (T, B).
 
         A held phase that :meth:`detect` planted by the hand-over from a phase that is
         now let go, and the held phases chained after it, move together so that it
-        sits at the mean position of its planted point along ``qpos`` (T, nq): the
-        anchor of a point that slides does not say where the hand-over is (a snake's
-        belly: chained through five sliding phases, a planted segment ended 0.3 m from
-        its tracks)."""
-        from retarget.optimize import Sweep
-
+        sits at the mean position of its planted point along ``frames`` (the
+        kinematics of the pose the anchors come from): the anchor of a point that
+        slides does not say where the hand-over is (a snake's belly: chained through
+        five sliding phases, a planted segment ended 0.3 m from its tracks)."""
         new = replace(self, hold=np.asarray(hold, bool))
         ends = {}
         for b, _a, e in self.phases():
@@ -321,11 +317,10 @@ class ContactSchedule:
         ]
         if not rebase:
             return new
-        fr = Sweep(model, threads=1)(np.asarray(qpos, dtype=np.float64), jac=False)
         anchor = new.anchor.copy()
         for chain in rebase:
             b, a, e = chain[0]
-            x = fr.points(np.arange(a, e), np.full(e - a, self.bodies[b]), self.local[a:e, b])
+            x = frames.points(np.arange(a, e), np.full(e - a, self.bodies[b]), self.local[a:e, b])
             shift = x[:, :2].mean(axis=0) - anchor[a, b, :2]
             for pb, pa, pe in chain:
                 anchor[pa:pe, pb, :2] += shift

@@ -542,7 +542,7 @@ def _limb_residuals(
     seen = tracks.weights > 0
     if tracks.track_weight is not None:
         seen = seen & (tracks.track_weight[None, :] >= 0.5)
-    dom = pts.bodies[np.arange(len(pts)), np.argmax(pts.weights, axis=1)]
+    dom = tracks.dominant_bodies()
     limb: dict[int, NDArray[np.int64]] = {}
     for gi in np.unique(schedule.group):  # type: ignore[arg-type]
         members = {int(b) for b in schedule.bodies[schedule.group == gi]}
@@ -559,13 +559,18 @@ def _limb_residuals(
 
 
 def anchors_from_tracks(
-    model: mujoco.MjModel, qpos: Array, schedule: ContactSchedule, tracks: PointTargets
+    model: mujoco.MjModel,
+    qpos: Array,
+    schedule: ContactSchedule,
+    tracks: PointTargets,
+    limbs: Any = None,
 ) -> ContactSchedule:
     """``schedule`` with each chain of planted points (:meth:`ContactSchedule.chains`)
     moved by the median horizontal residual (target − prediction at ``qpos``) of the
     tracks on its limb end, over the chain's frames (tracks as in
-    :func:`_limb_residuals`); a chain without tracks keeps its anchors."""
-    _, res, seen, limb = _limb_residuals(model, qpos, schedule, tracks)
+    :func:`_limb_residuals`, whose result ``limbs`` may pass when it is at hand); a
+    chain without tracks keeps its anchors."""
+    _, res, seen, limb = limbs or _limb_residuals(model, qpos, schedule, tracks)
     anchor = schedule.anchor.copy()
     for chain in schedule.chains():
         # One correction per chain of phases (over all its frames): the chain's
@@ -590,6 +595,7 @@ def slides_from_tracks(
     fps: float,
     speed: float,
     travel: float | None = None,
+    limbs: Any = None,
 ) -> ContactSchedule:
     """``schedule`` with the phases whose tracks slide no longer held
     (:attr:`ContactSchedule.hold`: no contact rows; the floor inequality still applies).
@@ -602,8 +608,9 @@ def slides_from_tracks(
     than ``travel`` (a snake's belly creeping slower than ``speed``, or a head that
     sways with no net velocity). A dragged foot whose tracks stand still is held; a
     snake's body, which the tracks show sliding, is not. A held phase that took over
-    from one now let go is re-planted (:meth:`ContactSchedule.with_hold`)."""
-    fr, res, seen, limb = _limb_residuals(model, qpos, schedule, tracks)
+    from one now let go is re-planted (:meth:`ContactSchedule.with_hold`). ``limbs``:
+    :func:`_limb_residuals` of the same arguments, when it is at hand."""
+    fr, res, seen, limb = limbs or _limb_residuals(model, qpos, schedule, tracks)
     hold = schedule.hold.copy()  # type: ignore[union-attr]
     for b, a, e in schedule.phases():
         ks = limb[int(schedule.group[b])]  # type: ignore[index]
@@ -644,7 +651,20 @@ def slides_from_tracks(
         excess = spread2 - noise2
         if excess > travel**2 / 12.0 and excess > 3.0 * np.sqrt(2.0 / n) * noise2:
             hold[a:e, b] = False
-    return schedule.with_hold(hold, model, qpos)
+    return schedule.with_hold(hold, fr)
+
+
+def _with_schedule(problem: Problem, schedule: ContactSchedule) -> Problem:
+    """``problem`` with its contact constraint on ``schedule``."""
+    cons = tuple(
+        ContactConstraint(schedule, c.geometry, scale=c.scale)
+        if isinstance(c, ContactConstraint)
+        else c
+        for c in problem.constraints
+    )
+    return Problem(
+        problem.model, problem.qpos, problem.fps, problem.terms, cons, frozen=problem.frozen
+    )
 
 
 def _frames_of(term: Term, idx: NDArray[np.int64]) -> Term:
@@ -809,19 +829,7 @@ def refine(
                 scale=float(info["scale"]),
                 options=opt.contact,
             )
-            problem = Problem(
-                model,
-                problem.qpos,
-                problem.fps,
-                problem.terms,
-                tuple(
-                    ContactConstraint(schedule, c.geometry, scale=c.scale)
-                    if isinstance(c, ContactConstraint)
-                    else c
-                    for c in problem.constraints
-                ),
-                frozen=problem.frozen,
-            )
+            problem = _with_schedule(problem, schedule)
     anchors = opt.anchors
     if anchors == "auto":
         anchors = "tracks" if tracks is not None else "input"
@@ -832,23 +840,20 @@ def refine(
         # planted point by what its limb's tracks say.
         term = next(t for t in problem.terms if isinstance(t, PointTargets) and t.name == "tracks")
         # Slides first: a phase let go ends its chain, and each chain gets its own shift.
+        # Both steps read the same residuals (the schedule's groups and the pose do not
+        # change in between).
+        limbs = _limb_residuals(model, contact_ref, schedule, term)
         if opt.slide_from_tracks:
             from act_phys.checks.base import CheckOptions
 
             v = CheckOptions().skate_speed_rel * float(info["scale"])
             rel = opt.slide_travel_rel
             travel = None if rel is None else rel * float(info["scale"])
-            schedule = slides_from_tracks(model, contact_ref, schedule, term, fps, v, travel)
-        schedule = anchors_from_tracks(model, contact_ref, schedule, term)
-        cons = tuple(
-            ContactConstraint(schedule, c.geometry, scale=c.scale)
-            if isinstance(c, ContactConstraint)
-            else c
-            for c in problem.constraints
-        )
-        problem = Problem(
-            model, problem.qpos, problem.fps, problem.terms, cons, frozen=problem.frozen
-        )
+            schedule = slides_from_tracks(
+                model, contact_ref, schedule, term, fps, v, travel, limbs=limbs
+            )
+        schedule = anchors_from_tracks(model, contact_ref, schedule, term, limbs=limbs)
+        problem = _with_schedule(problem, schedule)
     sc = next((c for c in problem.constraints if isinstance(c, SelfCollision)), None)
     if sc is not None and sc.penetration(start) > sc.clearance + sc.scale:
         # The input already has bodies inside each other (a limb driven through the

@@ -344,11 +344,11 @@ class PointTargets(Term):
         fewer than two such neighbours in a frame gets its residual norm; 0 where not
         observed."""
         x = self.points.positions(fr)
+        out = self._residual_norms(x)
+        if not self.rigid_consensus:
+            return out
         y = self.targets
         seen = self.weights > 0
-        out = np.linalg.norm(x - y, axis=-1) / self.sigma
-        if not self.rigid_consensus:
-            return out * seen
         dom = self.dominant_bodies()
         for b in np.unique(dom):
             ks = np.flatnonzero(dom == b)
@@ -373,8 +373,10 @@ class PointTargets(Term):
 
     def residual_norms(self, fr: Frames) -> Array:
         """(T, K) |x − target| / σ (0 where not observed)."""
-        e = self.points.positions(fr) - self.targets
-        return np.linalg.norm(e, axis=-1) / self.sigma * (self.weights > 0)
+        return self._residual_norms(self.points.positions(fr))
+
+    def _residual_norms(self, x: Array) -> Array:
+        return np.linalg.norm(x - self.targets, axis=-1) / self.sigma * (self.weights > 0)
 
     def prepare(self, fr: Frames) -> None:
         if self.outlier is None or self.track_weight is not None:

@@ -95,7 +95,7 @@ def test_a_held_phase_after_one_let_go_is_planted_at_its_own_position():
     assert abs(lag - 0.003 * (te - ta - 1 + he - ha - 1) / 2) < 2e-3
     hold = s.hold.copy()
     hold[ha:he, heel_b] = False
-    r = s.with_hold(hold, m, q)
+    r = s.with_hold(hold, fr)
     assert np.allclose(r.anchor[ta:te, toe_b, :2], own, atol=1e-9)
     assert not r.hold[ha:he, heel_b].any() and r.hold[ta:te, toe_b].all()
     # The heel is its own chain now; every other anchor is untouched.
@@ -104,7 +104,7 @@ def test_a_held_phase_after_one_let_go_is_planted_at_its_own_position():
     other[ta:te, toe_b] = False
     assert np.array_equal(r.anchor[other], s.anchor[other])
     # Nothing let go: the same schedule.
-    assert np.array_equal(s.with_hold(s.hold, m, q).anchor, s.anchor)
+    assert np.array_equal(s.with_hold(s.hold, fr).anchor, s.anchor)
 
 
 def test_hinge_past_its_limit_ends_inside_it():
