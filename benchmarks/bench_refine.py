@@ -1,7 +1,7 @@
 """retarget.refine against ground truth: artifacts removed, tracks kept, speed.
 
 Run: ``python benchmarks/bench_refine.py [--clips fox,cmu] [--artifacts skate,limit]
-[--frames 90] [--no-speed] [--no-quality]``.
+[--frames 90] [--no-speed] [--no-quality] [--regenerate-gt]``.
 
 Ground truth
     The CMU human (examples/data/cmu_01_01.bvh, 120 fps resampled to 30 fps, the first
@@ -16,7 +16,10 @@ Ground truth
     nothing below the floor; the feet are planted even where the raw clip's tracks
     slide, ``slide_from_tracks=False``, except on the snake, which slides on its
     belly). That cleaned clip is the ground truth; how far it is from the raw clip is
-    printed (``prep``).
+    printed (``prep``). The cleaned clips are stored in ``benchmarks/data`` with the
+    revision that made them and used while the raw clip they came from is the same, so
+    that the ground truth does not move whenever refine's defaults change;
+    ``--regenerate-gt`` cleans and stores them anew.
 
 Tracks
     Asset clips: synthetic tracks of the skinned mesh (act_phys.synthetic_tracks: 256
@@ -72,6 +75,57 @@ MAGNITUDE = {  # relative to scale (m) unless rad
     "selfpen": ("rel", 0.02),
     "jitter": ("rad", 0.05),
 }
+
+
+#: Where the cleaned ground truths are stored (``--regenerate-gt`` rewrites them).
+GT_DIR = Path(__file__).resolve().parent / "data"
+#: Set by ``--regenerate-gt``: clean every clip anew and store the result.
+REGENERATE_GT = False
+
+
+def _gt_path(name, frames):
+    return GT_DIR / f"gt_{name}_{frames if name != 'cmu' else 'bvh'}.npz"
+
+
+def _raw_key(q_raw):
+    import hashlib
+
+    # Rounded: the same raw clip on another machine may differ in the last bits.
+    return hashlib.sha256(np.round(np.asarray(q_raw, np.float64), 6).tobytes()).hexdigest()
+
+
+def _load_gt(name, frames, q_raw):
+    """(qpos, prep m, source) of the stored ground truth of this raw clip, or None."""
+    path = _gt_path(name, frames)
+    if not path.exists():
+        return None
+    with np.load(path) as z:
+        if str(z["raw_key"]) != _raw_key(q_raw) or z["qpos"].shape != np.shape(q_raw):
+            return None
+        return z["qpos"].astype(np.float64), float(z["prep"]), f"stored ({z['made_by']})"
+
+
+def _save_gt(name, frames, q_raw, qpos, prep):
+    import os
+    import subprocess
+
+    try:
+        rev = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
+        ).stdout.strip()
+    except OSError:
+        rev = ""
+    GT_DIR.mkdir(exist_ok=True)
+    path = _gt_path(name, frames)
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez_compressed(
+        tmp,
+        qpos=np.asarray(qpos, np.float64),
+        prep=prep,
+        raw_key=_raw_key(q_raw),
+        made_by=f"refine at {rev or 'an unknown revision'}",
+    )
+    os.replace(tmp, path)
 
 
 # =========================================================================== preparation
@@ -172,7 +226,6 @@ class Clip:
         import mjcf
         from act_phys.io import load, load_asset
         from mjcf.options import BuildOptions
-        from retarget.refine import RefineOptions, refine
 
         self.name = name
         t0 = time.perf_counter()
@@ -202,7 +255,8 @@ class Clip:
 
         self.scale = model_scale(self.model)
         motion = self.jm.to_motion(q_raw, self.fps)
-        # Clean the raw clip with refine against its own noise-free tracks.
+        # Noise-free tracks to clean the raw clip with (made even when the stored ground
+        # truth is used: the CMU tracks draw from ``rng``, which the noisy ones continue).
         if self.asset is not None:
             from act_phys.synthetic_tracks import synthesize_tracks
 
@@ -212,26 +266,19 @@ class Clip:
             ctracks, cskin = clean.tracks, clean.skin_prior
         else:
             ctracks, cskin = cmu_tracks(motion, self.jm, self.model, rng, noise=0.0, distractors=0)
-        res = refine(
-            self.model,
-            q_raw,
-            self.fps,
-            tracks=ctracks,
-            skin=cskin,
-            joint_map=self.jm,
-            # Feet planted whatever the raw clip's tracks say (an in-place loop slides
-            # them by construction); the snake has no feet and slides on its belly.
-            # Noise-free tracks without distractors need no outlier weights (which
-            # would also make the ground truth move with refine's outlier scheme).
-            options=RefineOptions(
-                reports=False,
-                self_collision=False,
-                slide_from_tracks=name == "snake",
-                track_outlier=None,
-            ),
-        )
-        self.prep = float(np.mean(np.linalg.norm(self._pos(res.qpos) - self._pos(q_raw), axis=-1)))
-        self.qpos = res.qpos
+        # The ground truth: stored (benchmarks/data) when it was cleaned from this very
+        # raw clip, so that it does not move with refine's own defaults; else cleaned.
+        cached = _load_gt(name, frames, q_raw)
+        if cached is not None and not REGENERATE_GT:
+            self.qpos, self.prep, self.gt_source = cached
+        else:
+            self.qpos, self.prep = self._clean(name, q_raw, ctracks, cskin)
+            self.gt_source = "cleaned now"
+            if REGENERATE_GT:
+                _save_gt(name, frames, q_raw, self.qpos, self.prep)
+                self.gt_source = "cleaned now, stored"
+            elif cached is None and _gt_path(name, frames).exists():
+                self.gt_source = "cleaned now: the stored one is of another raw clip"
         motion = self.jm.to_motion(self.qpos, self.fps)
         self._motion = motion
         if self.asset is not None:
@@ -246,6 +293,32 @@ class Clip:
         # Track error is measured on the surface tracks only (distractors follow nothing).
         self.eval_tracks = self.tracks.replace(valid=self.tracks.valid & ~self.distractor)
         self.setup = time.perf_counter() - t0
+
+    def _clean(self, name, q_raw, tracks, skin):
+        """(cleaned qpos, mean joint move m): refine against the clip's own noise-free
+        ``tracks``."""
+        from retarget.refine import RefineOptions, refine
+
+        res = refine(
+            self.model,
+            q_raw,
+            self.fps,
+            tracks=tracks,
+            skin=skin,
+            joint_map=self.jm,
+            # Feet planted whatever the raw clip's tracks say (an in-place loop slides
+            # them by construction); the snake has no feet and slides on its belly.
+            # Noise-free tracks without distractors need no outlier weights (which
+            # would also make the ground truth move with refine's outlier scheme).
+            options=RefineOptions(
+                reports=False,
+                self_collision=False,
+                slide_from_tracks=name == "snake",
+                track_outlier=None,
+            ),
+        )
+        prep = float(np.mean(np.linalg.norm(self._pos(res.qpos) - self._pos(q_raw), axis=-1)))
+        return res.qpos, prep
 
     def exact_tracks(self):
         """The same tracks (points, occlusion, dropout, distractors) without their noise."""
@@ -376,7 +449,8 @@ def quality(clips, artifacts, frames):
         gt_frames = {}
         print(
             f"{name:8s} {'-':10s} {'gt':8s} {fmt(gt)}   prep {clip.setup:.0f} s, "
-            f"cleaning moved joints {clip.prep * 1000:.1f} mm, excluded pairs {clip.excluded}"
+            f"cleaning moved joints {clip.prep * 1000:.1f} mm, excluded pairs {clip.excluded}, "
+            f"ground truth {clip.gt_source}"
         )
         # The floor of the MPJPE column: the ground truth refined with its tracks
         # without their noise (what the smoothness and the contacts alone change).
@@ -443,6 +517,7 @@ def speed():
     print("speed: fox Walk (49 joints), penetration artifact, 256 tracks, windows 64/16")
     rng = np.random.default_rng(0)
     base = Clip("fox", 1000, rng)
+    print(f"ground truth {base.gt_source}")
     print(
         f"{'frames':>7s} {'chains':>7s} {'setup s':>8s} {'solve s':>8s} {'frames/s':>9s} "
         f"{'ms/frame':>9s} {'iters':>6s} {'factor.':>8s}"
@@ -496,9 +571,26 @@ def main(argv=None):
     ap.add_argument("--frames", type=int, default=90, help="frames of each looped asset clip")
     ap.add_argument("--no-speed", action="store_true")
     ap.add_argument("--no-quality", action="store_true")
+    ap.add_argument(
+        "--regenerate-gt",
+        action="store_true",
+        help="clean the ground truths anew with the current refine and store them",
+    )
     args = ap.parse_args(argv)
+    global REGENERATE_GT
     print(f"machine: {machine()}")
     print(f"mujoco {mujoco.__version__}, numpy {np.__version__}")
+    if args.regenerate_gt:
+        # Every named clip and the speed case's clip (the same rng sequence as the
+        # quality table: the CMU tracks draw from it).
+        REGENERATE_GT = True
+        rng = np.random.default_rng(0)
+        for name, frames in [(n, args.frames) for n in args.clips.split(",")] + [("fox", 1000)]:
+            clip = Clip(name, frames, rng)
+            print(f"ground truth {name} ({frames} frames): {clip.gt_source}", flush=True)
+        REGENERATE_GT = False
+        if args.no_quality and args.no_speed:
+            return
     if not args.no_quality:
         quality(args.clips.split(","), args.artifacts.split(","), args.frames)
     if not args.no_speed:
