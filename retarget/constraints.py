@@ -183,8 +183,9 @@ class ContactSchedule:
     carries it. Planting one point per limb end (not one per member) leaves the limb
     free to roll about it, and cannot ask two rigidly linked points for incompatible
     positions. When a phase hands over to the next within one contact (heel, then toe),
-    the later point is planted where the earlier one's anchor puts it at the hand-over
-    (:meth:`chains`), so the limb end does not jump there.
+    each later point is planted where the earlier one's anchor puts it at the hand-over
+    (:meth:`chains`), so the limb end does not jump there, and the chain as a whole
+    where it stands (:func:`chain_shift`).
 
     Attributes
     ----------
@@ -293,35 +294,43 @@ class ContactSchedule:
                 out.append((b, int(f[0]), int(f[-1]) + 1))
         return out
 
-    def with_hold(self, hold: NDArray[np.bool_], frames: Frames) -> ContactSchedule:
+    def with_hold(self, hold: NDArray[np.bool_], frames: Frames, step: float) -> ContactSchedule:
         """The same phases with :attr:`hold` replaced by ``hold`` (T, B).
 
-        A held phase that :meth:`detect` planted by the hand-over from a phase that is
-        now let go, and the held phases chained after it, move together so that it
-        sits at the mean position of its planted point along ``frames`` (the
-        kinematics of the pose the anchors come from): the anchor of a point that
-        slides does not say where the hand-over is (a snake's belly: chained through
-        five sliding phases, a planted segment ended 0.3 m from its tracks)."""
+        A chain of held phases that :meth:`detect` chained to a phase now let go (before
+        or after it) is re-anchored as :meth:`detect` anchors a chain: moved together by
+        :func:`chain_shift` (``step``: a still point's step per frame, m) of its planted
+        points along ``frames`` (the kinematics of the pose the anchors come from).
+        The anchor of a point that slides does not say where the hand-over is (a
+        snake's belly: chained through five sliding phases, a planted segment ended
+        0.3 m from its tracks)."""
         new = replace(self, hold=np.asarray(hold, bool))
-        ends = {}
-        for b, _a, e in self.phases():
-            ends.setdefault((int(self.group[b]), e), []).append(b)  # type: ignore[index]
-        rebase = [
-            c
-            for c in new.chains()
-            if new.hold[c[0][1], c[0][0]]  # type: ignore[index]
-            and any(
-                not new.hold[c[0][1] - 1, pb]  # type: ignore[index]
-                for pb in ends.get((int(self.group[c[0][0]]), c[0][1]), [])  # type: ignore[index]
-            )
-        ]
+        starts: dict[tuple[int, int], list[int]] = {}
+        ends: dict[tuple[int, int], list[int]] = {}
+        for b, a, e in self.phases():
+            g = int(self.group[b])  # type: ignore[index]
+            starts.setdefault((g, a), []).append(b)
+            ends.setdefault((g, e), []).append(b)
+        held = new.hold
+        rebase = []
+        for c in new.chains():
+            (b0, a0, _), (_, _, e1) = c[0], c[-1]
+            if not held[a0, b0]:  # type: ignore[index]
+                continue
+            g = int(self.group[b0])  # type: ignore[index]
+            before = any(not held[a0 - 1, pb] for pb in ends.get((g, a0), []))  # type: ignore[index]
+            after = any(not held[e1, nb] for nb in starts.get((g, e1), []))  # type: ignore[index]
+            if before or after:
+                rebase.append(c)
         if not rebase:
             return new
         anchor = new.anchor.copy()
         for chain in rebase:
-            b, a, e = chain[0]
-            x = frames.points(np.arange(a, e), np.full(e - a, self.bodies[b]), self.local[a:e, b])
-            shift = x[:, :2].mean(axis=0) - anchor[a, b, :2]
+            paths = [
+                frames.points(np.arange(a, e), np.full(e - a, self.bodies[b]), self.local[a:e, b])
+                for b, a, e in chain
+            ]
+            shift = chain_shift(paths, [anchor[a, b, :2] for b, a, _ in chain], step)
             for pb, pa, pe in chain:
                 anchor[pa:pe, pb, :2] += shift
         return replace(new, anchor=anchor)
@@ -414,15 +423,15 @@ class ContactSchedule:
         local = np.zeros((T, B, 3))
         anchor = np.zeros((T, B, 3))
         R = ctx.xmat.reshape(T, -1, 3, 3)
+        still_step = opt.still_rel * ctx.scale / fps
         k = 0
         for gi in np.unique(group):
             members = np.flatnonzero(group == gi)
             gmask = mask[:, members].any(axis=1)
             for a0, e0 in _runs(gmask):
-                # The previous phase of this run: (body id, local, anchor, stop frame).
-                prev: tuple[int, Array, Array, int] | None = None
                 # One planted point per segment of the run in which the same member is
                 # the lowest (heel, then toe): a foot rolls over onto its toes.
+                segs: list[tuple[int, int, Array, int, int, Array]] = []
                 for a, e in _segments(np.argmin(rel[a0:e0, members], axis=1), opt.min_frames):
                     a, e = a0 + a, a0 + e
                     m = (a + e - 1) // 2
@@ -440,27 +449,21 @@ class ContactSchedule:
                         i1 += 1
                     if i1 - i0 + 1 < opt.min_frames:
                         continue
-                    a, e, x = a + i0, a + i1 + 1, x[i0 : i1 + 1]
-                    pin[a:e, b] = True
-                    phase[a:e, b] = k
-                    local[a:e, b] = loc
-                    if prev is None or prev[3] != a:
-                        anchor[a:e, b, :2] = x[:, :2].mean(axis=0)
-                    else:
-                        # A phase that takes over from the previous one at this frame
-                        # (the foot rolling from heel to toe) is planted where the
-                        # previous point's anchor puts it at the hand-over: per-phase
-                        # means of a foot that slides (the very artifact) would make the
-                        # foot jump there. After a gap the limb end may have moved.
-                        pb, ploc, panc, _ = prev
-                        xp = ctx.xpos[a, pb] + R[a, pb] @ ploc
-                        anchor[a:e, b, :2] = panc + (x[0, :2] - xp[:2])
-                    anchor[a:e, b, 2] = floor
-                    prev = (bid, loc, anchor[a, b, :2].copy(), e)
-                    snap[a:e, b] = (
-                        float(np.mean(rel[a:e, members].min(axis=1))) <= opt.snap_rel * ctx.scale
-                    )
-                    k += 1
+                    segs.append((b, bid, loc, a + i0, a + i1 + 1, x[i0 : i1 + 1]))
+                for chain in _handover_chains(segs):
+                    for (b, _bid, loc, a, e, _x), anc in zip(
+                        chain, _chain_anchors(chain, ctx.xpos, R, still_step), strict=True
+                    ):
+                        pin[a:e, b] = True
+                        phase[a:e, b] = k
+                        local[a:e, b] = loc
+                        anchor[a:e, b, :2] = anc
+                        anchor[a:e, b, 2] = floor
+                        snap[a:e, b] = (
+                            float(np.mean(rel[a:e, members].min(axis=1)))
+                            <= opt.snap_rel * ctx.scale
+                        )
+                        k += 1
         return cls(ids, mask, pin, phase, local, anchor, snap, float(floor), names, group)
 
 
@@ -488,6 +491,60 @@ def _segments(label: NDArray[np.int64], min_len: int) -> list[tuple[int, int]]:
         else:
             i += 1
     return [(a, e) for a, e in segs]
+
+
+def _handover_chains(
+    segs: list[tuple[int, int, Array, int, int, Array]],
+) -> list[list[tuple[int, int, Array, int, int, Array]]]:
+    """Consecutive runs of ``segs`` (time-ordered, each ``(..., start, stop, path)``)
+    in which each starts at the frame the previous one stops."""
+    out: list[list[tuple[int, int, Array, int, int, Array]]] = []
+    for sg in segs:
+        if out and out[-1][-1][4] == sg[3]:
+            out[-1].append(sg)
+        else:
+            out.append([sg])
+    return out
+
+
+def chain_shift(paths: list[Array], anchors: list[Array], step: float) -> Array:
+    """(2,) horizontal shift that plants a chain of phases where it stands.
+
+    ``paths``: per phase, (n, ≥2) positions of its planted point (m); ``anchors``: (2,)
+    its anchor before the shift (the chain's hand-over offsets between them); ``step``:
+    a still point's step per frame (m, the skate speed over fps). The shift is the
+    mean of path − anchor over the chain's frames, each phase weighted by
+    1 / (its mean step² + step²): a chain that slides as a whole (a dragged foot) is
+    planted at its mean, one that stands after a landing at its standing phase (a fox
+    paw's contact began with three frames of its ankle still landing at 24 mm/frame;
+    chained from that phase, its whole stance was planted 22 mm from where it stood)."""
+    num = np.zeros(2)
+    den = 0.0
+    for x, anc in zip(paths, anchors, strict=True):
+        st = (
+            float(np.mean(np.linalg.norm(np.diff(x[:, :2], axis=0), axis=1))) if len(x) > 1 else 0.0
+        )
+        w = len(x) / (st**2 + step**2)
+        num += w * (x[:, :2].mean(axis=0) - anc)
+        den += w
+    return num / den
+
+
+def _chain_anchors(
+    chain: list[tuple[int, int, Array, int, int, Array]], xpos: Array, R: Array, step: float
+) -> list[Array]:
+    """(2,) anchor of each phase of a hand-over chain (as :func:`_handover_chains`;
+    ``xpos`` (T, nbody, 3), ``R`` (T, nbody, 3, 3) its kinematics): each phase where its
+    predecessor's anchor puts it at their hand-over, so that the limb end does not jump
+    there, and the whole chain shifted by :func:`chain_shift` (``step``, m/frame)."""
+    anc = [np.zeros(2)]
+    for i in range(1, len(chain)):
+        # Phase i's point minus phase i-1's point, at phase i's first frame.
+        pb, ploc = chain[i - 1][1], chain[i - 1][2]
+        a = chain[i][3]
+        anc.append(anc[-1] + chain[i][5][0, :2] - (xpos[a, pb] + R[a, pb] @ ploc)[:2])
+    shift = chain_shift([sg[5] for sg in chain], anc, step)
+    return [x + shift for x in anc]
 
 
 def _point_velocity(ctx: object, low: object) -> Array:

@@ -651,7 +651,7 @@ def slides_from_tracks(
         excess = spread2 - noise2
         if excess > travel**2 / 12.0 and excess > 3.0 * np.sqrt(2.0 / n) * noise2:
             hold[a:e, b] = False
-    return schedule.with_hold(hold, fr)
+    return schedule.with_hold(hold, fr, speed / fps)
 
 
 def _with_schedule(problem: Problem, schedule: ContactSchedule) -> Problem:

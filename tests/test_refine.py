@@ -77,25 +77,70 @@ def test_dragged_foot_rolling_heel_to_toe_is_planted_through_the_hand_over():
     assert slide_mm[ic].max() < 1.0
 
 
+def _point_path(m, q, s, b, a, e):
+    fr = Sweep(m, threads=1)(q, jac=False)
+    return fr.points(np.arange(a, e), np.full(e - a, s.bodies[b]), s.local[a:e, b])
+
+
+def test_a_chain_that_slides_as_a_whole_is_planted_about_its_middle():
+    # The dragged rolling foot: heel and toe slide alike (3 mm/frame). The chain is
+    # planted with the offset between the two points at the hand-over, about its
+    # middle: the heel ahead of its own mean path position, the toe behind its own.
+    m, q, s, (chain,) = _dragged_rolling()
+    (heel_b, ha, he), (toe_b, ta, te) = chain
+    heel = _point_path(m, q, s, heel_b, ha, he)
+    toe = _point_path(m, q, s, toe_b, ta, te)
+    fr = Sweep(m, threads=1)(q, jac=False)
+    heel_at_handover = fr.points(
+        np.array([ta]), np.array([s.bodies[heel_b]]), s.local[ha : ha + 1, heel_b]
+    )
+    handover = toe[0, :2] - heel_at_handover[0, :2]
+    assert np.allclose(s.anchor[ta, toe_b, :2] - s.anchor[ha, heel_b, :2], handover, atol=1e-9)
+    heel_off = heel[:, 1].mean() - s.anchor[ha, heel_b, 1]
+    toe_off = toe[:, 1].mean() - s.anchor[ta, toe_b, 1]
+    # The slide between the phase middles, split between the two (equal lengths).
+    lag = 0.003 * ((te - ta) + (he - ha)) / 2
+    assert heel_off < -0.25 * lag and toe_off > 0.25 * lag
+    assert abs(toe_off - heel_off - lag) < 2e-3
+
+
+def test_a_stance_after_a_fast_landing_is_planted_where_it_stands():
+    # The heel comes down sliding 20 mm/frame (a landing) and the toe then stands
+    # still. Chained from the landing (planted at its mean), the stance would be
+    # planted 0.13 m from where it stands; it is planted within 3 mm of it (the
+    # landing's weight in the chain, 2 %), and refine leaves it within 3 mm.
+    m = biped_with_toes()
+    T = 24
+    q = rolling(T)
+    s0 = ContactSchedule.detect(m, q, FPS)
+    (_, ha, he), (toe_b, ta, te) = next(c for c in s0.chains() if len(c) == 2)
+    q[:, 1] += 0.02 * np.minimum(np.arange(T), ta)
+    s = ContactSchedule.detect(m, q, FPS)
+    left = [c for c in s.chains() if s.names[c[0][0]] == "foot_l"]
+    assert [[(s.names[b], a, e) for b, a, e in c] for c in left] == [
+        [("foot_l", ha, he), ("toe_l", ta, te)]
+    ]
+    toe = _point_path(m, q, s, toe_b, ta, te)
+    assert np.ptp(toe[:, :2], axis=0).max() < 2e-3  # the toe does stand
+    assert np.linalg.norm(s.anchor[ta, toe_b, :2] - toe[:, :2].mean(axis=0)) < 3e-3
+    res = refine(m, q, FPS, options=QUIET)
+    after = _point_path(m, res.qpos, s, toe_b, ta, te)
+    assert np.abs(after[:, :2] - toe[:, :2]).max() < 3e-3
+
+
 def test_a_held_phase_after_one_let_go_is_planted_at_its_own_position():
-    # The heel-to-toe chain of the dragged rolling foot. Chained, the toe is planted
-    # where the heel's anchor (its phase mean) puts it at the hand-over: half the heel
-    # phase's slide behind the toe's own path. With the heel let go (its tracks slide),
-    # that anchor says nothing, and the toe must sit at its own mean position.
+    # The heel-to-toe chain of the dragged rolling foot, planted about its middle. With
+    # the heel let go (its tracks slide), the heel's place in the chain says nothing,
+    # and the toe must sit at its own mean position.
     m, q, s, (chain,) = _dragged_rolling()
     (heel_b, ha, he), (toe_b, ta, te) = chain
     fr = Sweep(m, threads=1)(q, jac=False)
-    toe_path = fr.points(
-        np.arange(ta, te), np.full(te - ta, s.bodies[toe_b]), s.local[ta:te, toe_b]
-    )
-    own = toe_path[:, :2].mean(axis=0)
-    # Chained, the toe lags its own mean by the slide from the heel phase's middle to
-    # the toe phase's (3 mm/frame along y; the rocking moves the points by 1.5 mm more).
-    lag = own[1] - s.anchor[ta, toe_b, 1]
-    assert abs(lag - 0.003 * (te - ta - 1 + he - ha - 1) / 2) < 2e-3
+    own = _point_path(m, q, s, toe_b, ta, te)[:, :2].mean(axis=0)
+    assert np.linalg.norm(own - s.anchor[ta, toe_b, :2]) > 5e-3
     hold = s.hold.copy()
     hold[ha:he, heel_b] = False
-    r = s.with_hold(hold, fr)
+    step = 0.1 * 0.8 / FPS
+    r = s.with_hold(hold, fr, step)
     assert np.allclose(r.anchor[ta:te, toe_b, :2], own, atol=1e-9)
     assert not r.hold[ha:he, heel_b].any() and r.hold[ta:te, toe_b].all()
     # The heel is its own chain now; every other anchor is untouched.
@@ -103,8 +148,14 @@ def test_a_held_phase_after_one_let_go_is_planted_at_its_own_position():
     other = np.ones(s.anchor.shape[:2], bool)
     other[ta:te, toe_b] = False
     assert np.array_equal(r.anchor[other], s.anchor[other])
+    # The toe let go instead: the heel, before it, sits at its own mean.
+    hold = s.hold.copy()
+    hold[ta:te, toe_b] = False
+    r = s.with_hold(hold, fr, step)
+    heel_own = _point_path(m, q, s, heel_b, ha, he)[:, :2].mean(axis=0)
+    assert np.allclose(r.anchor[ha:he, heel_b, :2], heel_own, atol=1e-9)
     # Nothing let go: the same schedule.
-    assert np.array_equal(s.with_hold(s.hold, fr).anchor, s.anchor)
+    assert np.array_equal(s.with_hold(s.hold, fr, step).anchor, s.anchor)
 
 
 def test_hinge_past_its_limit_ends_inside_it():
