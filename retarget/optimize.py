@@ -70,7 +70,7 @@ import time
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import mujoco
@@ -992,6 +992,11 @@ class SolverOptions:
         above the optimum IPOPT finds on tests/test_refine_vs_ipopt.py, and with 0 it
         reaches it; 0.5 is the default because on the benchmark 0 left more
         penetration (0.4 mm against 0.0–0.2) and more skating on the fox float case.
+        A solve that stops (stalled, or out of iterations) with a constraint still
+        violated by more than ``ctol`` is continued by a restoration solve with 0,
+        kept if it lowers the violation (``stats["restorations"]``): the rows held
+        near their bounds can block the step that would meet it (benchmark: the snake
+        left 1.4–1.8 mm in the floor, 0.3–0.4 after).
     ftol : relative decrease of the merit, or relative change of the objective with no
         dof moving more than ``xtol``, below which (with constraints met) the solve
         stops.
@@ -1622,6 +1627,9 @@ def solve(
     Returns
     -------
     Solution
+        A solve that stops with a constraint violated is continued once by a
+        restoration solve (see ``SolverOptions.activation``); the returned history,
+        iterations and stats cover both.
 
     Raises
     ------
@@ -1632,9 +1640,39 @@ def solve(
     o = options if options is not None else SolverOptions()
     if not isinstance(problem, Problem):
         raise InputError(f"problem must be a Problem, got {type(problem).__name__}")
+    q0 = None if init is None else np.asarray(init, dtype=np.float64)
     with blas_threads(1):
-        s = _Solver(problem, o)
-        try:
-            return s.run(None if init is None else np.asarray(init, dtype=np.float64))
-        finally:
-            s.sweep.close()
+        sol = _solve_once(problem, q0, o)
+        if sol.status == "converged" or o.activation <= 0.0 or _worst(problem, sol) <= o.ctol:
+            return sol
+        # Stopped (stalled, or out of iterations) with a constraint still violated: the
+        # rows held in the working set because they were near their bounds can block
+        # the step that would meet it (a snake segment left 1.4 mm in the floor). From
+        # there, a restoration solve in which only violated rows join.
+        again = _solve_once(problem, sol.qpos, replace(o, activation=0.0))
+        if _worst(problem, again) >= _worst(problem, sol):
+            return sol
+        stats = {
+            k: sol.stats.get(k, 0.0) + again.stats.get(k, 0.0) for k in {*sol.stats, *again.stats}
+        }
+        stats["restorations"] = 1.0
+        return replace(
+            again,
+            iterations=sol.iterations + again.iterations,
+            history=sol.history + again.history,
+            stats=stats,
+        )
+
+
+def _solve_once(problem: Problem, init: Array | None, o: SolverOptions) -> Solution:
+    s = _Solver(problem, o)
+    try:
+        return s.run(init)
+    finally:
+        s.sweep.close()
+
+
+def _worst(problem: Problem, sol: Solution) -> float:
+    """Largest constraint violation of ``sol`` in tolerance units."""
+    scale = {c.name: c.scale for c in problem.constraints}
+    return max((v / scale[k] for k, v in sol.violation.items()), default=0.0)

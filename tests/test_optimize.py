@@ -12,6 +12,7 @@ from __future__ import annotations
 import itertools
 import threading
 import time
+from dataclasses import replace
 
 import mujoco
 import numpy as np
@@ -494,3 +495,32 @@ def test_tracks_on_a_limb_bent_away_keep_their_weight_and_a_distractor_loses_it(
     vis1[:, :2] = 1.0
     lone = PointTargets(pts, tgt, vis1, sigma=sigma, rigid_consensus=True)
     assert np.allclose(lone.consensus_residuals(fr)[:, :2], plain.residual_norms(fr)[:, :2])
+
+
+def test_a_solve_stopped_with_a_violation_is_continued_by_a_restoration_solve():
+    # One iteration with a short step cannot lift the feet out of 3 cm of floor: the
+    # solve stops with the floor violated by 25 tolerance units, and a restoration
+    # solve (only violated rows join the working set) continues from there. It is
+    # kept because it lowers the violation; its history follows the first solve's.
+    from retarget.optimize import _solve_once, _worst
+    from retarget.refine import RefineOptions, build_problem
+
+    m = biped()
+    q = standing(24)
+    q[6:18, 2] -= 0.03
+    problem, _ = build_problem(m, q, 30.0, options=RefineOptions(reports=False, window=None))
+    o = SolverOptions(max_iterations=1, polish_iterations=0, max_step=0.01)
+    first = _solve_once(problem, None, o)
+    assert first.status == "max_iterations"
+    assert _worst(problem, first) == pytest.approx(25.0, abs=0.5)
+    sol = solve(problem, None, o)
+    assert sol.stats["restorations"] == 1.0
+    assert _worst(problem, sol) < 0.6 * _worst(problem, first)
+    assert sol.iterations == 2 and len(sol.history) == 2
+    assert sol.history[0] == pytest.approx(first.history[0], rel=1e-9)
+    # Without the working-set activation there is nothing to restore with.
+    plain = solve(problem, None, replace(o, activation=0.0))
+    assert "restorations" not in plain.stats
+    # A solve that converges is returned as it is.
+    done = solve(problem, None, SolverOptions())
+    assert done.status == "converged" and "restorations" not in done.stats
