@@ -243,7 +243,9 @@ class RefineResult:
     objective_before, objective_after : {term: value} (sums of squared normalised
         residuals; see :mod:`retarget.terms`)
     violation_before, violation_after : {constraint: largest violation (m or rad)}
-    solver : status, iterations, timings (s), counts, windows
+    solver : status, iterations, timings (s), counts, windows (``restorations``:
+        windows whose solve stopped with a constraint violated and was continued,
+        :func:`retarget.optimize.solve`)
     contacts : the contact schedule used (None without contacts)
     report_before, report_after : :class:`act_phys.report.Report` or None
     floor : floor height used, m
