@@ -156,6 +156,13 @@ class ContactOptions:
         above a planted paw often does, is kept from sliding but keeps its height
     min_frames : shortest phase kept, frames
     fill_gaps : gaps of at most this many frames inside a phase are closed
+    landing_factor : a phase at either end of a chain of phases that hand over
+        (:meth:`ContactSchedule.chains`) whose point steps on average more than this
+        many times both a still step (``still_rel`` over fps) and the chain's
+        stillest phase's step is not planted: the limb end is still landing, or
+        already lifting off (a fox ankle 12 mm up at 24 mm/frame before its paw's
+        stance; horse hooves at 25–68 mm/frame). A phase alone in its chain is always
+        planted (it may be the dragged foot). None plants every phase
     """
 
     height_rel: float = 0.03
@@ -164,6 +171,7 @@ class ContactOptions:
     snap_rel: float = 0.01
     min_frames: int = 3
     fill_gaps: int = 1
+    landing_factor: float | None = 3.0
 
 
 def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
@@ -451,6 +459,8 @@ class ContactSchedule:
                         continue
                     segs.append((b, bid, loc, a + i0, a + i1 + 1, x[i0 : i1 + 1]))
                 for chain in _handover_chains(segs):
+                    if opt.landing_factor is not None:
+                        chain = _without_landing(chain, opt.landing_factor, still_step)
                     for (b, _bid, loc, a, e, _x), anc in zip(
                         chain, _chain_anchors(chain, ctx.xpos, R, still_step), strict=True
                     ):
@@ -507,6 +517,31 @@ def _handover_chains(
     return out
 
 
+def _mean_step(x: Array) -> float:
+    """Mean horizontal step (m/frame) of a path (n, ≥2); 0 for a single frame."""
+    d = np.linalg.norm(np.diff(x[:, :2], axis=0), axis=1)
+    return float(d.mean()) if len(d) else 0.0
+
+
+def _without_landing(
+    chain: list[tuple[int, int, Array, int, int, Array]], factor: float, still_step: float
+) -> list[tuple[int, int, Array, int, int, Array]]:
+    """``chain`` (as :func:`_handover_chains`) without the phases at its ends whose
+    mean step exceeds ``factor`` times both ``still_step`` (m/frame) and the stillest
+    remaining phase's (``ContactOptions.landing_factor``); one phase always stays."""
+    steps = [_mean_step(sg[5]) for sg in chain]
+    lo, hi = 0, len(chain)
+    while hi - lo > 1:
+        limit = factor * max(still_step, min(steps[lo:hi]))
+        if steps[lo] > limit:
+            lo += 1
+        elif steps[hi - 1] > limit:
+            hi -= 1
+        else:
+            break
+    return chain[lo:hi]
+
+
 def chain_shift(paths: list[Array], anchors: list[Array], step: float) -> Array:
     """(2,) horizontal shift that plants a chain of phases where it stands.
 
@@ -521,10 +556,7 @@ def chain_shift(paths: list[Array], anchors: list[Array], step: float) -> Array:
     num = np.zeros(2)
     den = 0.0
     for x, anc in zip(paths, anchors, strict=True):
-        st = (
-            float(np.mean(np.linalg.norm(np.diff(x[:, :2], axis=0), axis=1))) if len(x) > 1 else 0.0
-        )
-        w = len(x) / (st**2 + step**2)
+        w = len(x) / (_mean_step(x) ** 2 + step**2)
         num += w * (x[:, :2].mean(axis=0) - anc)
         den += w
     return num / den

@@ -13,7 +13,7 @@ from _refine_models import biped, biped_spec, biped_with_toes, rolling, standing
 from act_phys.checks import check
 from act_phys.errors import InputError
 from act_phys.tracks import SkinPrior, Tracks
-from retarget.constraints import ContactSchedule, GeometryPoints, JointLimits
+from retarget.constraints import ContactOptions, ContactSchedule, GeometryPoints, JointLimits
 from retarget.kinematics import PointSet
 from retarget.optimize import Sweep, Tangent, solve
 from retarget.refine import Keypoints, RefineOptions, build_problem, refine
@@ -104,27 +104,37 @@ def test_a_chain_that_slides_as_a_whole_is_planted_about_its_middle():
     assert abs(toe_off - heel_off - lag) < 2e-3
 
 
-def test_a_stance_after_a_fast_landing_is_planted_where_it_stands():
-    # The heel comes down sliding 20 mm/frame (a landing) and the toe then stands
-    # still. Chained from the landing (planted at its mean), the stance would be
-    # planted 0.13 m from where it stands; it is planted within 3 mm of it (the
-    # landing's weight in the chain, 2 %), and refine leaves it within 3 mm.
+def test_a_fast_landing_is_not_planted_and_the_stance_after_it_stays_where_it_stands():
+    # The heel comes down sliding 20 mm/frame (a landing: 7.5 times the still step)
+    # and the toe then stands still. The landing is not planted (only the stance is);
+    # refine leaves the stance within 3 mm of where it stands.
     m = biped_with_toes()
     T = 24
     q = rolling(T)
-    s0 = ContactSchedule.detect(m, q, FPS)
+    keep_all = ContactOptions(landing_factor=None)
+    s0 = ContactSchedule.detect(m, q, FPS, options=keep_all)
     (_, ha, he), (toe_b, ta, te) = next(c for c in s0.chains() if len(c) == 2)
     q[:, 1] += 0.02 * np.minimum(np.arange(T), ta)
     s = ContactSchedule.detect(m, q, FPS)
+    left = [c for c in s.chains() if s.names[c[0][0]] in ("foot_l", "toe_l")]
+    assert [[(s.names[b], a, e) for b, a, e in c] for c in left] == [[("toe_l", ta, te)]]
+    toe = _point_path(m, q, s, toe_b, ta, te)
+    assert np.ptp(toe[:, :2], axis=0).max() < 2e-3  # the toe does stand
+    assert np.allclose(s.anchor[ta, toe_b, :2], toe[:, :2].mean(axis=0), atol=1e-12)
+    res = refine(m, q, FPS, options=QUIET)
+    after = _point_path(m, res.qpos, s, toe_b, ta, te)
+    assert np.abs(after[:, :2] - toe[:, :2]).max() < 3e-3
+    # Every phase planted: the chain keeps the landing, and is planted where it
+    # stands all the same. Chained from the landing (at its mean), the stance would
+    # be 0.13 m from where it stands; it is within 3 mm (the landing weighs 2 %).
+    s = ContactSchedule.detect(m, q, FPS, options=keep_all)
     left = [c for c in s.chains() if s.names[c[0][0]] == "foot_l"]
     assert [[(s.names[b], a, e) for b, a, e in c] for c in left] == [
         [("foot_l", ha, he), ("toe_l", ta, te)]
     ]
-    toe = _point_path(m, q, s, toe_b, ta, te)
-    assert np.ptp(toe[:, :2], axis=0).max() < 2e-3  # the toe does stand
     assert np.linalg.norm(s.anchor[ta, toe_b, :2] - toe[:, :2].mean(axis=0)) < 3e-3
-    res = refine(m, q, FPS, options=QUIET)
-    after = _point_path(m, res.qpos, s, toe_b, ta, te)
+    opt = RefineOptions(reports=False, window=None, contact=keep_all)
+    after = _point_path(m, refine(m, q, FPS, options=opt).qpos, s, toe_b, ta, te)
     assert np.abs(after[:, :2] - toe[:, :2]).max() < 3e-3
 
 
