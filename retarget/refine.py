@@ -42,7 +42,10 @@ model's ``act_phys_scale``, about a leg length):
   moved by their limb's tracks (:func:`anchors_from_tracks`), one shift for each chain
   of phases that hand over within one contact (heel, then toe), so that the hand-overs
   stay where detection put them (per-phase shifts made a dragged fox paw jump at each
-  one: 0.76 mm/frame of skating left, against 0.08 with one shift per chain);
+  one: 0.76 mm/frame of skating left, against 0.08 with one shift per chain); a
+  chain is planted where it stands (:func:`retarget.constraints.chain_shift`), and
+  the phases at its ends that still land or already lift off are not planted
+  (``ContactOptions.landing_factor``: a horse hoof was moved 31–55 mm in them);
 - constraint tolerance unit 1e-3 s (1 mm) and 1e-3 rad; self-collision pairs detected
   within max(0.01 s, 5 mm) and held 0.5 mm apart;
 - windows of 64 frames overlapping by 16 (:mod:`retarget.windows`), two chains of them
