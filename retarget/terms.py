@@ -341,8 +341,10 @@ class PointTargets(Term):
         distances however wrong its pose is, so the points on a limb the input has
         bent away all agree, and a distractor does not (a drift across a line of
         collinear points changes their distances only to second order). A point with
-        fewer than two such neighbours in a frame gets its residual norm; 0 where not
-        observed."""
+        no such neighbour in a frame gets its residual norm; 0 where not observed. One
+        neighbour is enough: a hoof or a fox's foot often carries only two tracks
+        (the fox foot driven into the hips kept its two tracks 58 mm off, rejected by
+        their residuals; a distractor's one neighbour still sees its distance change)."""
         x = self.points.positions(fr)
         out = self._residual_norms(x)
         if not self.rigid_consensus:
@@ -352,7 +354,7 @@ class PointTargets(Term):
         dom = self.dominant_bodies()
         for b in np.unique(dom):
             ks = np.flatnonzero(dom == b)
-            if len(ks) < 3:
+            if len(ks) < 2:
                 continue
             v = seen[:, ks]
             dy = np.linalg.norm(y[:, ks, None] - y[:, None, ks], axis=-1)
@@ -360,7 +362,7 @@ class PointTargets(Term):
             pair = v[:, :, None] & v[:, None, :]
             pair[:, np.arange(len(ks)), np.arange(len(ks))] = False
             dev = np.where(pair, np.abs(dy - dx), np.nan)
-            ok = pair.sum(axis=2) >= 2
+            ok = pair.sum(axis=2) >= 1
             if not ok.any():
                 continue
             with warnings.catch_warnings():

@@ -490,11 +490,19 @@ def test_tracks_on_a_limb_bent_away_keep_their_weight_and_a_distractor_loses_it(
     assert d[0, :6].max() < 1e-9
     assert d[-1, 6] * sigma > 0.1
     assert np.all(d <= plain.residual_norms(fr) + 1e-12)
-    # Fewer than two visible neighbours: the plain residual.
+    # Two shin tracks seen, each the other's one neighbour: they agree (their distance
+    # is right), so both keep a consensus residual of 0 (a small body, a hoof or a
+    # foot, often carries only two tracks).
+    vis2 = np.zeros((T, K + 14))
+    vis2[:, :2] = 1.0
+    pair = PointTargets(pts, tgt, vis2, sigma=sigma, rigid_consensus=True)
+    assert pair.consensus_residuals(fr)[:, :2].max() < 1e-9
+    assert plain.residual_norms(fr)[:, :2].min() > 3.0
+    # No visible neighbour: the plain residual.
     vis1 = np.zeros((T, K + 14))
-    vis1[:, :2] = 1.0
+    vis1[:, 0] = 1.0
     lone = PointTargets(pts, tgt, vis1, sigma=sigma, rigid_consensus=True)
-    assert np.allclose(lone.consensus_residuals(fr)[:, :2], plain.residual_norms(fr)[:, :2])
+    assert np.allclose(lone.consensus_residuals(fr)[:, 0], plain.residual_norms(fr)[:, 0])
 
 
 def test_a_solve_stopped_with_a_violation_is_continued_by_a_restoration_solve():
