@@ -342,9 +342,10 @@ class PointTargets(Term):
         bent away all agree, and a distractor does not (a drift across a line of
         collinear points changes their distances only to second order). A point with
         no such neighbour in a frame gets its residual norm; 0 where not observed. One
-        neighbour is enough: a hoof or a fox's foot often carries only two tracks
-        (the fox foot driven into the hips kept its two tracks 58 mm off, rejected by
-        their residuals; a distractor's one neighbour still sees its distance change)."""
+        neighbour is enough: a hoof or a fox's foot often carries only two tracks (a
+        distractor's one neighbour still sees their distance change). Benchmark: the
+        fox foot the selfpen artifact drives into the hips ended 58 mm from its two
+        tracks with two neighbours needed, 53 mm with one."""
         x = self.points.positions(fr)
         out = self._residual_norms(x)
         if not self.rigid_consensus:
