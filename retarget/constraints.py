@@ -33,6 +33,7 @@ import copy
 import itertools
 import threading
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -439,7 +440,7 @@ class ContactSchedule:
             for a0, e0 in _runs(gmask):
                 # One planted point per segment of the run in which the same member is
                 # the lowest (heel, then toe): a foot rolls over onto its toes.
-                segs: list[tuple[int, int, Array, int, int, Array]] = []
+                segs: list[_Phase] = []
                 for a, e in _segments(np.argmin(rel[a0:e0, members], axis=1), opt.min_frames):
                     a, e = a0 + a, a0 + e
                     m = (a + e - 1) // 2
@@ -457,11 +458,11 @@ class ContactSchedule:
                         i1 += 1
                     if i1 - i0 + 1 < opt.min_frames:
                         continue
-                    segs.append((b, bid, loc, a + i0, a + i1 + 1, x[i0 : i1 + 1]))
+                    segs.append(_Phase(b, bid, loc, a + i0, a + i1 + 1, x[i0 : i1 + 1]))
                 for chain in _handover_chains(segs):
                     if opt.landing_factor is not None:
                         chain = _without_landing(chain, opt.landing_factor, still_step)
-                    for (b, _bid, loc, a, e, _x), anc in zip(
+                    for (b, _, loc, a, e, _), anc in zip(
                         chain, _chain_anchors(chain, ctx.xpos, R, still_step), strict=True
                     ):
                         pin[a:e, b] = True
@@ -503,17 +504,26 @@ def _segments(label: NDArray[np.int64], min_len: int) -> list[tuple[int, int]]:
     return [(a, e) for a, e in segs]
 
 
-def _handover_chains(
-    segs: list[tuple[int, int, Array, int, int, Array]],
-) -> list[list[tuple[int, int, Array, int, int, Array]]]:
-    """Consecutive runs of ``segs`` (time-ordered, each ``(..., start, stop, path)``)
-    in which each starts at the frame the previous one stops."""
-    out: list[list[tuple[int, int, Array, int, int, Array]]] = []
-    for sg in segs:
-        if out and out[-1][-1][4] == sg[3]:
-            out[-1].append(sg)
+class _Phase(NamedTuple):
+    """A planted phase while :meth:`ContactSchedule.detect` builds it."""
+
+    col: int  # contact-body column
+    body: int  # body id
+    local: Array  # (3,) planted point in the body frame, m
+    start: int
+    stop: int  # frames [start, stop)
+    path: Array  # (stop − start, 3) the point's world positions, m
+
+
+def _handover_chains(phases: list[_Phase]) -> list[list[_Phase]]:
+    """Consecutive runs of ``phases`` (time-ordered) in which each starts at the frame
+    the previous one stops."""
+    out: list[list[_Phase]] = []
+    for ph in phases:
+        if out and out[-1][-1].stop == ph.start:
+            out[-1].append(ph)
         else:
-            out.append([sg])
+            out.append([ph])
     return out
 
 
@@ -523,13 +533,11 @@ def _mean_step(x: Array) -> float:
     return float(d.mean()) if len(d) else 0.0
 
 
-def _without_landing(
-    chain: list[tuple[int, int, Array, int, int, Array]], factor: float, still_step: float
-) -> list[tuple[int, int, Array, int, int, Array]]:
+def _without_landing(chain: list[_Phase], factor: float, still_step: float) -> list[_Phase]:
     """``chain`` (as :func:`_handover_chains`) without the phases at its ends whose
     mean step exceeds ``factor`` times both ``still_step`` (m/frame) and the stillest
     remaining phase's (``ContactOptions.landing_factor``); one phase always stays."""
-    steps = [_mean_step(sg[5]) for sg in chain]
+    steps = [_mean_step(ph.path) for ph in chain]
     lo, hi = 0, len(chain)
     while hi - lo > 1:
         limit = factor * max(still_step, min(steps[lo:hi]))
@@ -562,20 +570,17 @@ def chain_shift(paths: list[Array], anchors: list[Array], step: float) -> Array:
     return num / den
 
 
-def _chain_anchors(
-    chain: list[tuple[int, int, Array, int, int, Array]], xpos: Array, R: Array, step: float
-) -> list[Array]:
+def _chain_anchors(chain: list[_Phase], xpos: Array, R: Array, step: float) -> list[Array]:
     """(2,) anchor of each phase of a hand-over chain (as :func:`_handover_chains`;
     ``xpos`` (T, nbody, 3), ``R`` (T, nbody, 3, 3) its kinematics): each phase where its
     predecessor's anchor puts it at their hand-over, so that the limb end does not jump
     there, and the whole chain shifted by :func:`chain_shift` (``step``, m/frame)."""
     anc = [np.zeros(2)]
-    for i in range(1, len(chain)):
-        # Phase i's point minus phase i-1's point, at phase i's first frame.
-        pb, ploc = chain[i - 1][1], chain[i - 1][2]
-        a = chain[i][3]
-        anc.append(anc[-1] + chain[i][5][0, :2] - (xpos[a, pb] + R[a, pb] @ ploc)[:2])
-    shift = chain_shift([sg[5] for sg in chain], anc, step)
+    for prev, ph in itertools.pairwise(chain):
+        # This phase's point minus the previous phase's point, at this one's first frame.
+        a, pb = ph.start, prev.body
+        anc.append(anc[-1] + ph.path[0, :2] - (xpos[a, pb] + R[a, pb] @ prev.local)[:2])
+    shift = chain_shift([ph.path for ph in chain], anc, step)
     return [x + shift for x in anc]
 
 

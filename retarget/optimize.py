@@ -1643,14 +1643,15 @@ def solve(
     q0 = None if init is None else np.asarray(init, dtype=np.float64)
     with blas_threads(1):
         sol = _solve_once(problem, q0, o)
-        if sol.status == "converged" or o.activation <= 0.0 or _worst(problem, sol) <= o.ctol:
+        worst = _worst(problem, sol)
+        if sol.status == "converged" or o.activation <= 0.0 or worst <= o.ctol:
             return sol
         # Stopped (stalled, or out of iterations) with a constraint still violated: the
         # rows held in the working set because they were near their bounds can block
         # the step that would meet it (a snake segment left 1.4 mm in the floor). From
         # there, a restoration solve in which only violated rows join.
         again = _solve_once(problem, sol.qpos, replace(o, activation=0.0))
-        if _worst(problem, again) >= _worst(problem, sol):
+        if _worst(problem, again) >= worst:
             return sol
         stats = {
             k: sol.stats.get(k, 0.0) + again.stats.get(k, 0.0) for k in {*sol.stats, *again.stats}
