@@ -102,6 +102,7 @@ __all__ = [
     "jr_inv",
     "skew",
     "solve",
+    "worst_violation",
 ]
 
 Array = NDArray[np.float64]
@@ -845,6 +846,11 @@ class Term(abc.ABC):
     def prepare(self, fr: Frames) -> None:  # noqa: B027 - optional hook
         """Called once with the initial iterate (e.g. to fix robust track weights)."""
 
+    def relaxed(self) -> Term:
+        """A plainer version of the term that :func:`solve` falls back to when a solve
+        stops with a constraint still violated (default: the term itself)."""
+        return self
+
     @abc.abstractmethod
     def value(self, fr: Frames) -> float:
         """Objective value at ``fr`` (positions only are guaranteed)."""
@@ -996,7 +1002,10 @@ class SolverOptions:
         violated by more than ``ctol`` is continued by a restoration solve with 0,
         kept if it lowers the violation (``stats["restorations"]``): the rows held
         near their bounds can block the step that would meet it (benchmark: the snake
-        left 1.4–1.8 mm in the floor, 0.3–0.4 after).
+        left 1.4–1.8 mm in the floor, 0.3–0.4 after). Still violated after it, the
+        problem is solved again from the start with the terms' plainer versions
+        (:meth:`Term.relaxed`: the smoothness term without its target), kept if that
+        lowers the violation (``stats["relaxations"]``).
     ftol : relative decrease of the merit, or relative change of the objective with no
         dof moving more than ``xtol``, below which (with constraints met) the solve
         stops.
@@ -1628,8 +1637,9 @@ def solve(
     -------
     Solution
         A solve that stops with a constraint violated is continued once by a
-        restoration solve (see ``SolverOptions.activation``); the returned history,
-        iterations and stats cover both.
+        restoration solve, and if still violated is solved again from ``init`` with
+        the terms' plainer versions (see ``SolverOptions.activation``); the returned
+        history, iterations and stats cover the solves kept.
 
     Raises
     ------
@@ -1650,17 +1660,33 @@ def solve(
         # rows held in the working set because they were near their bounds can block
         # the step that would meet it (a snake segment left 1.4 mm in the floor). From
         # there, a restoration solve in which only violated rows join.
+        kept = [sol]
+        counts = {"restorations": 0.0, "relaxations": 0.0}
         again = _solve_once(problem, sol.qpos, replace(o, activation=0.0))
-        if _worst(problem, again) >= worst:
+        if (w := _worst(problem, again)) < worst:
+            kept.append(again)
+            worst = w
+            counts["restorations"] = 1.0
+        # Still violated: the problem with the terms' plainer versions, solved from the
+        # start (:meth:`Term.relaxed`; a snake bent past its joint limits stalled 4.5 mm
+        # in the floor with the smoothness target, and neither continuation from there
+        # lowered it; without the target the solve takes another path, to 0.4 mm).
+        plain = tuple(t.relaxed() for t in problem.terms)
+        if worst > o.ctol and any(a is not b for a, b in zip(plain, problem.terms, strict=True)):
+            third = solve(replace(problem, terms=plain), q0, o)
+            if _worst(problem, third) < worst:
+                kept.append(third)
+                counts["relaxations"] = 1.0
+                counts["restorations"] += third.stats.get("restorations", 0.0)
+        if len(kept) == 1:
             return sol
-        stats = {
-            k: sol.stats.get(k, 0.0) + again.stats.get(k, 0.0) for k in {*sol.stats, *again.stats}
-        }
-        stats["restorations"] = 1.0
+        keys = set().union(*(p.stats for p in kept))
+        stats = {k: sum(p.stats.get(k, 0.0) for p in kept) for k in keys}
+        stats.update({k: v for k, v in counts.items() if v})
         return replace(
-            again,
-            iterations=sol.iterations + again.iterations,
-            history=sol.history + again.history,
+            kept[-1],
+            iterations=sum(p.iterations for p in kept),
+            history=[h for p in kept for h in p.history],
             stats=stats,
         )
 
@@ -1673,7 +1699,12 @@ def _solve_once(problem: Problem, init: Array | None, o: SolverOptions) -> Solut
         s.sweep.close()
 
 
-def _worst(problem: Problem, sol: Solution) -> float:
-    """Largest constraint violation of ``sol`` in tolerance units."""
+def worst_violation(problem: Problem, violation: dict[str, float]) -> float:
+    """Largest of ``violation`` ({constraint name: m or rad}, as in
+    :attr:`Solution.violation`) in the tolerance units of ``problem``'s constraints."""
     scale = {c.name: c.scale for c in problem.constraints}
-    return max((v / scale[k] for k, v in sol.violation.items()), default=0.0)
+    return max((v / scale[k] for k, v in violation.items()), default=0.0)
+
+
+def _worst(problem: Problem, sol: Solution) -> float:
+    return worst_violation(problem, sol.violation)

@@ -76,7 +76,17 @@ from retarget.constraints import (
     SelfCollision,
 )
 from retarget.kinematics import PointSet
-from retarget.optimize import Constraint, Frames, Problem, Solution, SolverOptions, Sweep, Term
+from retarget.optimize import (
+    Constraint,
+    Frames,
+    Problem,
+    Solution,
+    SolverOptions,
+    Sweep,
+    Tangent,
+    Term,
+    worst_violation,
+)
 from retarget.terms import (
     BlendedPoints,
     Closeness,
@@ -84,6 +94,7 @@ from retarget.terms import (
     Smoothness,
     dof_levers,
     smoothness_sigma,
+    smoothness_target,
 )
 from retarget.windows import evaluate, solve_windows
 
@@ -124,7 +135,14 @@ class RefineOptions:
         rotation scale of the closeness term), ``closeness_huber`` (σ, None: least
         squares; bounds the input's pull so that many tracks that agree win over an
         input bent far from them), ``smooth_cutoff_hz`` (None: no
-        smoothness), ``lever_min_rel`` (shortest lever of a rotation, fraction of scale).
+        smoothness), ``smooth_relative`` (the smoothness term penalises second
+        differences relative to the input's own low-passed at the cut-off,
+        :func:`retarget.terms.smoothness_target`, so that what is smoothed is the
+        correction and the input's jitter, not its motion; dropped where the input
+        disagrees with its tracks, :func:`input_agrees`, or is past a joint's range;
+        a refinement that ends with a constraint violated is redone without it and
+        the better kept; False: relative to zero),
+        ``lever_min_rel`` (shortest lever of a rotation, fraction of scale).
     Constraints
         ``contacts`` (use a contact schedule), ``contact`` (:class:`ContactOptions`),
         ``floor`` (height in m or "auto": estimated from the input's contact phases),
@@ -165,6 +183,7 @@ class RefineOptions:
     closeness_max_rad: float = 0.05
     closeness_huber: float | None = 2.0
     smooth_cutoff_hz: float | None = 6.0
+    smooth_relative: bool = True
     lever_min_rel: float = 0.05
     contacts: bool = True
     contact: ContactOptions = field(default_factory=ContactOptions)
@@ -248,7 +267,9 @@ class RefineResult:
     violation_before, violation_after : {constraint: largest violation (m or rad)}
     solver : status, iterations, timings (s), counts, windows (``restorations``:
         windows whose solve stopped with a constraint violated and was continued,
-        :func:`retarget.optimize.solve`)
+        ``relaxations``: of those, solved again without the smoothness target,
+        :func:`retarget.optimize.solve`; ``smooth_relative_dropped``: the whole
+        refinement was redone without it, ``RefineOptions.smooth_relative``)
     contacts : the contact schedule used (None without contacts)
     report_before, report_after : :class:`act_phys.report.Report` or None
     floor : floor height used, m
@@ -448,7 +469,18 @@ def build_problem(
         # their Gauss–Newton Hessian at the input, so tracks' noise is filtered as
         # much as the input's own jitter.
         w = data_weight(model, q, terms)
-        terms.append(Smoothness(model, smoothness_sigma(1.0 / np.sqrt(w), fps, cut)))
+        target = None
+        if opt.smooth_relative:
+            track_term = next((t for t in terms if t.name == "tracks"), None)
+            keep = (
+                None if track_term is None else input_agrees(model, q, track_term, AGREE_SIGMAS)  # type: ignore[arg-type]
+            )
+            if ref is not q:
+                # A joint the projection moved was past its range: an artifact there.
+                moved = np.abs(Tangent(model).difference(q, ref)) > 1e-9
+                keep = ~moved if keep is None else keep & ~moved
+            target = smoothness_target(model, ref, fps, cut, keep=keep)
+        terms.append(Smoothness(model, smoothness_sigma(1.0 / np.sqrt(w), fps, cut), target=target))
 
     cons: list[Constraint] = []
     geometry = GeometryPoints.from_model(model)
@@ -510,6 +542,48 @@ def _frames_at(model: mujoco.MjModel, qpos: ArrayLike, jac: bool = False) -> Fra
         return sw(np.asarray(qpos, dtype=np.float64), jac=jac)
     finally:
         sw.close()
+
+
+#: How far (in the tracks' σ) the median track on a dof's subtree may be from the input
+#: for the input's accelerations to be kept as the smoothness target there.
+AGREE_SIGMAS = 2.0
+
+
+def input_agrees(
+    model: mujoco.MjModel, qpos: Array, tracks: PointTargets, sigmas: float
+) -> NDArray[np.bool_]:
+    """(T, nv) where the input agrees with its tracks: dof ``j`` at frame ``t`` is False
+    when the median residual norm of the observed tracks whose dominant body lies in the
+    subtree of ``j``'s body exceeds ``sigmas`` σ (True where no track there is seen).
+
+    A median, so that one limb bent away (its tracks disagree) marks its own joints and
+    not its ancestors', whose subtrees hold mostly tracks that agree. The smoothness
+    target (:func:`retarget.terms.smoothness_target`) is dropped where this is False: on
+    the snake's joint-limit artifact, keeping the bent input's accelerations as a target
+    held the refined body 19 mm under the floor."""
+    fr = _frames_at(model, qpos)
+    r = tracks.residual_norms(fr)  # (T, K), 0 where unseen
+    seen = tracks.weights > 0
+    if tracks.track_weight is not None:
+        seen = seen & (tracks.track_weight[None, :] >= 0.5)
+    dom = tracks.dominant_bodies()
+    body_ok = np.ones((qpos.shape[0], model.nbody), dtype=bool)
+    # Tracks in each body's subtree: a body's own, then its children's added bottom-up
+    # (MuJoCo numbers a parent before its children).
+    sub = [set(np.flatnonzero(dom == b).tolist()) for b in range(model.nbody)]
+    for b in range(model.nbody - 1, 0, -1):
+        sub[int(model.body_parentid[b])] |= sub[b]
+    rm = np.where(seen, r, np.nan)
+    for b in range(1, model.nbody):
+        if not sub[b]:
+            continue
+        cols = rm[:, sorted(sub[b])]
+        has = np.any(np.isfinite(cols), axis=1)
+        med = np.zeros(qpos.shape[0])
+        if np.any(has):
+            med[has] = np.nanmedian(cols[has], axis=1)
+        body_ok[:, b] = med <= sigmas
+    return body_ok[:, model.dof_bodyid]
 
 
 def data_weight(model: mujoco.MjModel, qpos: Array, terms: list[Term], frames: int = 32) -> Array:
@@ -881,6 +955,29 @@ def refine(
     passes.append(sol)
     if bar is not None:
         bar.close()
+    worst = worst_violation(problem, sol.violation)
+    if opt.smooth_relative and worst > opt.solver.ctol:
+        # A constraint still violated: the whole refinement again with the plain
+        # smoothness (no target), kept if it meets the constraints better. On the
+        # snake bent past its joint limits the target's first pass led the second to
+        # stall 2.4 mm in the floor, a path the plain smoothness does not take.
+        plain = refine(
+            model,
+            qpos,
+            fps,
+            tracks=tracks,
+            skin=skin,
+            contacts=contacts,
+            joint_map=joint_map,
+            keypoints=keypoints,
+            init=init,
+            options=replace(opt, smooth_relative=False),
+        )
+        if worst_violation(problem, plain.violation_after) < worst:
+            plain.solver["smooth_relative_dropped"] = True
+            spent = sum(p.stats.get("seconds", 0.0) for p in passes) + (redetect_s or 0.0)
+            plain.solver["solve_s"] += float(spent)
+            return plain
     stats: dict[str, Any] = {
         "status": sol.status,
         "iterations": int(sum(p.iterations for p in passes)),

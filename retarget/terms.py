@@ -20,7 +20,8 @@ numbers compare across terms: a residual of one ``σ`` costs 1.
 :class:`Closeness`
     The tangent difference to a reference motion, per-dof scales.
 :class:`Smoothness`
-    Second differences of the tangent coordinates, per-dof scales.
+    Second differences of the tangent coordinates, per-dof scales, relative to a
+    target (:func:`smoothness_target`: the reference's own, low-passed) or to zero.
 
 :func:`dof_levers` gives each dof the distance over which it moves the body (its
 subtree's extent), so that a rotation scale can be derived from a position scale:
@@ -54,6 +55,7 @@ __all__ = [
     "dof_levers",
     "huber",
     "smoothness_sigma",
+    "smoothness_target",
 ]
 
 Array = NDArray[np.float64]
@@ -613,9 +615,95 @@ def smoothness_sigma(closeness_sigma: ArrayLike, fps: float, cutoff_hz: float) -
     return np.asarray(closeness_sigma, dtype=np.float64) * (2.0 - 2.0 * np.cos(wc))
 
 
+#: Where white noise of the power a dof shows above the cut-off would make up more than
+#: this share of what it shows below, :func:`smoothness_target` keeps no target there.
+#: On the fox's jitter artifact a Wiener gain (keeping the low band less the white
+#: share) left partial targets that made the solver stall (jitter through a rotation's
+#: tangent difference, or clipped at a joint's range, is not white); a clean gait's
+#: dofs sit at a median of 0.02.
+JITTER_SHARE = 0.1
+
+
+def smoothness_target(
+    model: mujoco.MjModel,
+    qpos: ArrayLike,
+    fps: float,
+    cutoff_hz: float,
+    *,
+    order: int = 4,
+    keep: ArrayLike | None = None,
+) -> Array:
+    """(T, nv) the second differences of ``qpos`` (tangent, per frame²) low-passed at
+    ``cutoff_hz``: the target of :class:`Smoothness` that keeps a motion's own content.
+
+    The filter is a Butterworth of ``order`` run forwards and backwards (zero phase,
+    gain ½ at the cut-off, flat below it), so a gait's accelerations pass unchanged
+    where the quadratic low-pass of :func:`smoothness_sigma` alone would take 6 % off
+    at half its cut-off.
+
+    Jitter has a share below the cut-off too, and kept as a target it would be
+    reproduced. So the target is kept only where the input is smooth: over a
+    one-second moving window per dof, white noise with the power seen above the
+    cut-off would put ``κ`` times as much below it (``κ`` from the filter's response
+    and the second difference's, 0.022 at 6 Hz and 30 frames/s); where that exceeds
+    :data:`JITTER_SHARE` of the power seen below, the target is 0 over that window
+    and the term smooths the dof as if it had no target.
+
+    ``keep`` (T, nv) bool or None: where the motion may be trusted at all (the input
+    agreeing with its tracks, :func:`retarget.refine.input_agrees`); the target is 0
+    within a window of where it is False.
+
+    Rows 0 and T−1 (no second difference there) are 0; a motion of fewer than 3
+    frames gives all zeros.
+    """
+    from scipy.ndimage import maximum_filter1d, uniform_filter1d
+    from scipy.signal import butter, sosfiltfilt, sosfreqz
+
+    q = np.asarray(qpos, dtype=np.float64)
+    if q.ndim != 2 or q.shape[1] != model.nq:
+        raise InputError(f"qpos must be (T, {model.nq}), got shape {q.shape}")
+    if not (0 < cutoff_hz < fps / 2):
+        raise InputError(f"cutoff must be in (0, fps/2 = {fps / 2:g}) Hz, got {cutoff_hz}")
+    out = np.zeros((q.shape[0], model.nv))
+    if q.shape[0] < 3:
+        return out
+    tan = Tangent(model)
+    d = tan.difference(q[:-1], q[1:])
+    dd = d[1:] - d[:-1]
+    sos = butter(order, cutoff_hz / (fps / 2), output="sos")
+    # sosfiltfilt's default padding is longer than a short clip; pad with what there is.
+    pad = min(3 * (2 * len(sos) + 1), dd.shape[0] - 1)
+    low = sosfiltfilt(sos, dd, axis=0, padlen=pad) if pad > 0 else dd.copy()
+    # White noise through the second difference (gain (2 − 2cos ω)²) and filtfilt
+    # (gain |H|² forwards and backwards): its power below over above the cut-off.
+    w, h = sosfreqz(sos, worN=4096)
+    g = np.abs(h) ** 2
+    d2 = (2.0 - 2.0 * np.cos(w)) ** 2
+    kappa = float(np.sum(g**2 * d2) / np.sum((1.0 - g) ** 2 * d2))
+    win = max(3, round(fps))
+    p_low = uniform_filter1d(low**2, win, axis=0, mode="nearest")
+    p_high = uniform_filter1d((dd - low) ** 2, win, axis=0, mode="nearest")
+    jitter = kappa * p_high > JITTER_SHARE * p_low
+    if keep is not None:
+        k = np.asarray(keep, dtype=bool)
+        if k.shape != (q.shape[0], model.nv):
+            raise InputError(f"keep must be ({q.shape[0]}, {model.nv}), got {k.shape}")
+        jitter |= ~k[1:-1]
+    jitter = maximum_filter1d(jitter.astype(np.uint8), win, axis=0, mode="nearest") > 0
+    out[1:-1] = np.where(jitter, 0.0, low)
+    return out
+
+
 class Smoothness(Term):
-    """Second differences of the tangent coordinates:
-    ``Σ_t |((q_{t+1} ⊖ q_t) − (q_t ⊖ q_{t-1})) / σ|²``.
+    """Second differences of the tangent coordinates, relative to a target:
+    ``Σ_t |((q_{t+1} ⊖ q_t) − (q_t ⊖ q_{t-1}) − a_t) / σ|²``.
+
+    With ``target`` None, ``a_t = 0``: every acceleration costs, and paired with a
+    closeness term this low-passes the reference, its own motion included. A target
+    (:func:`smoothness_target`: the reference's second differences low-passed) makes
+    the term penalise only what departs from the reference's accelerations below the
+    cut-off: corrections, track noise and the reference's own jitter are smoothed, the
+    motion's content below the cut-off is kept as it is.
 
     The Gauss–Newton Hessian uses identity Jacobians for the rotation blocks (their
     inter-frame rotations are small), which keeps the temporal coupling diagonal per
@@ -626,10 +714,17 @@ class Smoothness(Term):
     ----------
     model : mujoco.MjModel
     sigma : scalar or (nv,) per-dof scale of a second difference (m or rad per frame²)
+    target : (T, nv) or None, the target second difference ``a_t`` at each frame (rows
+        0 and T−1, which have none, are ignored); frames are those of the problem
     """
 
     def __init__(
-        self, model: mujoco.MjModel, sigma: ArrayLike, *, name: str = "smoothness"
+        self,
+        model: mujoco.MjModel,
+        sigma: ArrayLike,
+        *,
+        target: ArrayLike | None = None,
+        name: str = "smoothness",
     ) -> None:
         self.model = model
         self.tan = Tangent(model)
@@ -641,14 +736,36 @@ class Smoothness(Term):
             or not np.all(np.isfinite(self.sigma))
         ):
             raise InputError(f"smoothness sigma must be a positive scalar or ({model.nv},)")
+        self.target: Array | None = None
+        if target is not None:
+            a = np.asarray(target, dtype=np.float64)
+            if a.ndim != 2 or a.shape[1] != model.nv or not np.all(np.isfinite(a)):
+                raise InputError(
+                    f"smoothness target must be a finite (T, {model.nv}) array, got shape {a.shape}"
+                )
+            self.target = a
         self.name = name
 
     def slice(self, start: int, stop: int) -> Smoothness:
+        a = None if self.target is None else self.target[start:stop]
+        return Smoothness(self.model, self.sigma, target=a, name=self.name)
+
+    def relaxed(self) -> Smoothness:
+        """Without its target (every acceleration costs)."""
+        if self.target is None:
+            return self
         return Smoothness(self.model, self.sigma, name=self.name)
 
     def _diffs(self, q: Array) -> tuple[Array, Array]:
         d = self.tan.difference(q[:-1], q[1:])  # (T-1, nv), d_t at frame t
-        return d, (d[1:] - d[:-1]) / self.sigma  # s_t for t = 1..T-2
+        dd = d[1:] - d[:-1]  # second difference at t = 1..T-2
+        if self.target is not None:
+            if self.target.shape[0] != q.shape[0]:
+                raise InputError(
+                    f"smoothness target has {self.target.shape[0]} frames, the motion {q.shape[0]}"
+                )
+            dd = dd - self.target[1:-1]
+        return d, dd / self.sigma  # s_t for t = 1..T-2
 
     def value(self, fr: Frames) -> float:
         if fr.num_frames < 3:

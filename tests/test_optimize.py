@@ -516,13 +516,15 @@ def test_a_solve_stopped_with_a_violation_is_continued_by_a_restoration_solve():
     m = biped()
     q = standing(24)
     q[6:18, 2] -= 0.03
-    problem, _ = build_problem(m, q, 30.0, options=RefineOptions(reports=False, window=None))
+    # (Smoothness without a target: no plainer terms to fall back to, see below.)
+    opts = RefineOptions(reports=False, window=None, smooth_relative=False)
+    problem, _ = build_problem(m, q, 30.0, options=opts)
     o = SolverOptions(max_iterations=1, polish_iterations=0, max_step=0.01)
     first = _solve_once(problem, None, o)
     assert first.status == "max_iterations"
     assert _worst(problem, first) == pytest.approx(25.0, abs=0.5)
     sol = solve(problem, None, o)
-    assert sol.stats["restorations"] == 1.0
+    assert sol.stats["restorations"] == 1.0 and "relaxations" not in sol.stats
     assert _worst(problem, sol) < 0.6 * _worst(problem, first)
     assert sol.iterations == 2 and len(sol.history) == 2
     assert sol.history[0] == pytest.approx(first.history[0], rel=1e-9)
@@ -532,3 +534,49 @@ def test_a_solve_stopped_with_a_violation_is_continued_by_a_restoration_solve():
     # A solve that converges is returned as it is.
     done = solve(problem, None, SolverOptions())
     assert done.status == "converged" and "restorations" not in done.stats
+
+
+def test_a_solve_still_violated_after_restoration_is_redone_with_plainer_terms(monkeypatch):
+    # With the smoothness target (the default) the problem has a plainer version (no
+    # target). Still violated after the restoration, it is solved from the start with
+    # that version and the result kept only if it meets the constraints better. The
+    # solves are replaced by recorded ones so that both outcomes are exercised.
+    import retarget.optimize as O
+    from retarget.refine import RefineOptions, build_problem
+
+    m = biped()
+    q = standing(24)
+    q[6:18, 2] -= 0.03
+    opts = RefineOptions(reports=False, window=None)
+    full, _ = build_problem(m, q, 30.0, options=opts)
+    plain_terms = tuple(t.relaxed() for t in full.terms)
+    assert any(a is not b for a, b in zip(plain_terms, full.terms, strict=True))
+    assert all(t.relaxed() is t for t in plain_terms)
+    o = SolverOptions(max_iterations=1, polish_iterations=0, max_step=0.01)
+    first = O._solve_once(full, None, o)
+    restored = O._solve_once(full, first.qpos, replace(o, activation=0.0))
+    good = solve(replace(full, terms=plain_terms))
+    assert O._worst(full, restored) > o.ctol >= O._worst(full, good)
+    calls = []
+
+    def recorded(problem, init, options, outcome):
+        calls.append((problem.terms is full.terms, options.activation))
+        if problem.terms is not full.terms:
+            return outcome
+        return first if options.activation > 0 else restored
+
+    for outcome, kept in ((good, True), (first, False)):
+        calls.clear()
+        monkeypatch.setattr(O, "_solve_once", lambda p, i, op, x=outcome: recorded(p, i, op, x))
+        sol = solve(full, None, o)
+        assert calls[:2] == [(True, o.activation), (True, 0.0)]
+        assert calls[2] == (False, o.activation)  # the plainer problem, from the start
+        if kept:
+            assert sol.stats["relaxations"] == 1.0 and sol.stats["restorations"] == 1.0
+            assert O._worst(full, sol) == pytest.approx(O._worst(full, good))
+            n = first.iterations + restored.iterations + good.iterations
+            assert sol.iterations == n
+            assert len(sol.history) == sum(len(x.history) for x in (first, restored, good))
+        else:
+            assert "relaxations" not in sol.stats
+            assert O._worst(full, sol) == pytest.approx(O._worst(full, restored))

@@ -1,0 +1,199 @@
+"""The smoothness target: a motion's own accelerations below the cut-off are kept.
+
+Independent evidence: the exact second difference of a sampled sine
+(``−A (2 − 2cos ω) sin ωt``), the closed-form gain of the closeness + smoothness pair
+(:func:`retarget.terms.smoothness_sigma`), injected jitter found and dropped, and
+finite differences of the term's value (its gradient).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+from _refine_models import biped, standing
+
+from act_phys.errors import InputError
+from retarget.kinematics import PointSet
+from retarget.optimize import Problem, SolverOptions, Sweep, solve
+from retarget.refine import input_agrees
+from retarget.terms import (
+    BlendedPoints,
+    Closeness,
+    PointTargets,
+    Smoothness,
+    smoothness_sigma,
+    smoothness_target,
+)
+
+FPS = 30.0
+T = 120
+
+
+def _knees(freq_l: float, freq_r: float, amp: float = 0.2) -> tuple[mujoco.MjModel, np.ndarray]:
+    """The standing biped with each knee swinging about 0.8 rad at its own frequency."""
+    m = biped()
+    q = standing(T)
+    t = np.arange(T)
+    for side, f in (("l", freq_l), ("r", freq_r)):
+        a = m.joint(f"knee_{side}").qposadr[0]
+        q[:, a] = 0.8 + amp * np.sin(2 * np.pi * f * t / FPS)
+    return m, q
+
+
+def _dof(m: mujoco.MjModel, joint: str) -> int:
+    return int(m.joint(joint).dofadr[0])
+
+
+def test_target_is_the_exact_second_difference_of_a_slow_motion():
+    m, q = _knees(1.5, 2.5)
+    a = smoothness_target(m, q, FPS, 6.0)
+    assert a.shape == (T, m.nv)
+    assert np.all(a[0] == 0) and np.all(a[-1] == 0)
+    t = np.arange(T)
+    for side, f in (("l", 1.5), ("r", 2.5)):
+        w = 2 * np.pi * f / FPS
+        exact = -0.2 * (2 - 2 * np.cos(w)) * np.sin(w * t)
+        j = _dof(m, f"knee_{side}")
+        # Butterworth gain at 2.5 Hz of a 6 Hz cut-off, forwards and backwards:
+        # 1 / (1 + (2.5/6)^8) = 0.9991; edges (filter padding) left out.
+        err = np.abs(a[20:-20, j] - exact[20:-20]).max()
+        assert err < 2e-3 * np.abs(exact).max()
+    # Dofs that do not move have no target.
+    others = np.setdiff1d(np.arange(m.nv), [_dof(m, "knee_l"), _dof(m, "knee_r")])
+    assert np.abs(a[:, others]).max() < 1e-12
+
+
+def test_jitter_and_distrusted_frames_get_no_target():
+    m, q = _knees(1.5, 1.0)
+    jl, jr = _dof(m, "knee_l"), _dof(m, "knee_r")
+    clean = smoothness_target(m, q, FPS, 6.0)
+    noisy = q.copy()
+    a = m.joint("knee_l").qposadr[0]
+    noisy[50:70, a] += np.random.default_rng(0).normal(0, 0.05, 20)
+    b = smoothness_target(m, noisy, FPS, 6.0)
+    # The jittered knee has no target over the jitter (and a window around it)...
+    assert np.all(b[40:80, jl] == 0)
+    # ...and keeps it away from it; the other knee is untouched.
+    # (the filter runs over the whole clip: the jitter reaches 1e-8 rad this far)
+    assert b[5:15, jl] == pytest.approx(clean[5:15, jl], abs=1e-6)
+    assert np.array_equal(b[:, jr], clean[:, jr])
+    # Frames where the input is not trusted lose the target within a window (30 frames).
+    keep = np.ones((T, m.nv), dtype=bool)
+    keep[60, jr] = False
+    c = smoothness_target(m, q, FPS, 6.0, keep=keep)
+    assert np.all(c[47:74, jr] == 0)
+    assert np.array_equal(c[:40, jr], clean[:40, jr])
+    assert np.array_equal(c[:, jl], clean[:, jl])
+    with pytest.raises(InputError, match="keep must be"):
+        smoothness_target(m, q, FPS, 6.0, keep=keep[:-1])
+    with pytest.raises(InputError, match="cutoff"):
+        smoothness_target(m, q, FPS, 20.0)
+
+
+def test_closeness_and_smoothness_keep_a_clean_motion_with_the_target_and_filter_it_without():
+    # A 3 Hz knee swing under closeness σc and smoothness at a 6 Hz cut-off. Without a
+    # target the pair is the low pass 1 / (1 + (σc/σs)² (2 − 2cos ω)²): 0.929 at 3 Hz.
+    # With the motion's own low-passed accelerations as the target it stays as it is.
+    m, q = _knees(3.0, 3.0, amp=0.1)
+    sc = 0.05
+    ss = smoothness_sigma(sc, FPS, 6.0)
+    a = m.joint("knee_l").qposadr[0]
+    mid = slice(30, 90)
+
+    def amplitude(x):
+        return np.abs(x[mid, a] - 0.8).max()
+
+    plain = solve(Problem(m, q, FPS, (Closeness(m, q, sc), Smoothness(m, ss))))
+    w = 2 * np.pi * 3.0 / FPS
+    gain = 1 / (1 + ((2 - 2 * np.cos(w)) / (2 - 2 * np.cos(2 * np.pi * 6.0 / FPS))) ** 2)
+    assert gain == pytest.approx(0.929, abs=1e-3)
+    assert amplitude(plain.qpos) / amplitude(q) == pytest.approx(gain, abs=5e-3)
+    target = smoothness_target(m, q, FPS, 6.0)
+    kept = solve(
+        Problem(m, q, FPS, (Closeness(m, q, sc), Smoothness(m, ss, target=target))),
+        options=SolverOptions(),
+    )
+    assert np.abs(kept.qpos[mid, a] - q[mid, a]).max() < 1e-3 * 0.1
+    assert kept.objective["smoothness"] < 1e-3 * plain.objective["smoothness"]
+    # Sliced with a window, the target follows the frames.
+    part = Smoothness(m, ss, target=target).slice(10, 50)
+    assert np.array_equal(part.target, target[10:50])
+    assert part.relaxed().target is None
+
+
+def test_smoothness_with_a_target_gradient_matches_finite_differences():
+    from _retarget_models import hand_built, random_qpos
+    from test_optimize import _fd_check
+
+    m = hand_built()
+    q = random_qpos(m, 6, seed=4, scale=0.5)
+    a = np.random.default_rng(1).normal(0, 0.05, (6, m.nv))
+    _fd_check(Smoothness(m, np.random.default_rng(2).uniform(0.1, 1, m.nv), target=a), m, q)
+    with pytest.raises(InputError, match="target"):
+        Smoothness(m, 0.1, target=np.zeros((6, m.nv + 1)))
+
+
+def test_input_agrees_marks_the_limb_its_tracks_disagree_with():
+    # Three tracks on each body at its exact points; the left foot's move 5σ off in
+    # frames 10–19. Its ankle is marked there; the hip and the root, whose subtrees
+    # hold mostly tracks that agree, are not, nor is any dof in other frames.
+    m = biped()
+    Tn = 30
+    q = standing(Tn)
+    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(1, m.nbody)]
+    local = np.array([[0.02, 0, -0.05], [-0.02, 0.03, -0.1], [0, -0.02, -0.15]])
+    bodies = np.repeat([m.body(n).id for n in names], 3)
+    pts = PointSet(bodies, np.tile(local, (len(names), 1)))
+    fr = Sweep(m, threads=1)(q, jac=False)
+    tgt = fr.points(None, pts.bodies, pts.local).copy()
+    sigma = 0.01
+    foot = np.flatnonzero(bodies == m.body("foot_l").id)
+    tgt[10:20, foot, 0] += 5 * sigma
+    tracks = PointTargets(BlendedPoints.from_pointset(pts), tgt, sigma=sigma, huber=None)
+    ok = input_agrees(m, q, tracks, 2.0)
+    ankle = slice(_dof(m, "ankle_l"), _dof(m, "ankle_l") + 3)
+    assert not ok[10:20, ankle].any()
+    assert ok[:10].all() and ok[20:].all()
+    hip = slice(_dof(m, "hip_l"), _dof(m, "hip_l") + 3)
+    assert ok[:, hip].all() and ok[:, :6].all()
+    assert ok[:, _dof(m, "knee_r")].all()
+
+
+def test_a_refinement_left_violated_is_redone_without_the_target(monkeypatch):
+    # The windows' solve is made to report a violated floor whenever the smoothness
+    # term has a target: refine redoes the whole refinement with the plain smoothness
+    # and keeps it (it meets the constraints), which is exactly refine with
+    # smooth_relative=False.
+    import sys
+    from dataclasses import replace
+
+    import retarget.refine  # noqa: F401 - the module, not the function of that name
+    from retarget.refine import RefineOptions, refine
+
+    R = sys.modules["retarget.refine"]
+    m, q = _knees(1.5, 2.5)
+    q[40:80, 2] -= 0.02
+    real = R._solve
+
+    def failing(problem, start, opt, progress):
+        sol = real(problem, start, opt, progress)
+        smooth = next(t for t in problem.terms if isinstance(t, Smoothness))
+        return (
+            replace(sol, violation={**sol.violation, "floor": 0.05})
+            if smooth.target is not None
+            else sol
+        )
+
+    opts = RefineOptions(reports=False)
+    monkeypatch.setattr(R, "_solve", failing)
+    res = refine(m, q, FPS, options=opts)
+    assert res.solver.get("smooth_relative_dropped") is True
+    monkeypatch.setattr(R, "_solve", real)
+    plain = refine(m, q, FPS, options=replace(opts, smooth_relative=False))
+    assert np.array_equal(res.qpos, plain.qpos)
+    assert res.violation_after["floor"] < 1e-3
+    # Not violated: kept as it is.
+    kept = refine(m, q, FPS, options=opts)
+    assert "smooth_relative_dropped" not in kept.solver
+    assert not np.array_equal(kept.qpos, plain.qpos)
