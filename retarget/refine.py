@@ -37,7 +37,13 @@ model's ``act_phys_scale``, about a leg length):
 - smoothness: a second-order low pass at 6 Hz of each dof relative to its data weight
   (the diagonal of the tracks' and closeness' Gauss–Newton Hessian,
   :func:`data_weight`): gait content is below 5 Hz, capture jitter and track noise
-  above; 4 Hz fought the contact phases' onsets in the benchmark;
+  above; 4 Hz fought the contact phases' onsets in the benchmark. It penalises the
+  departure from the input's own accelerations low-passed at 6 Hz
+  (:func:`retarget.terms.smoothness_target`), not the accelerations themselves: a
+  quadratic low pass takes 7 % off a 3 Hz swing, and the benchmark's ground truths
+  refined with exact tracks moved 3.2 mm (fox) for it, 1.4 mm now. Where the input
+  jitters, disagrees with its tracks (:func:`input_agrees`) or is past a joint's
+  range, its accelerations are no target;
 - contacts detected on the input (:meth:`ContactSchedule.detect`), planted points
   moved by their limb's tracks (:func:`anchors_from_tracks`), one shift for each chain
   of phases that hand over within one contact (heel, then toe), so that the hand-overs
