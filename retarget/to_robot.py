@@ -805,10 +805,10 @@ def refine_robot(
     plus joint velocity limits), started from ``qpos_init`` (the IK).
 
     Keypoints at σ = 1 % of the robot's leg length, closeness to the IK solution
-    (weak), smoothness at ``smoothness_hz``, the source's contact schedule
-    (:func:`contact_schedule`), the floor at z = 0, joint limits, velocity limits and,
-    with ``self_collision``, the robot's collision pairs kept apart. Returns the qpos
-    and the solver's statistics.
+    (weak), smoothness at ``smoothness_hz`` (of every acceleration: no smoothness
+    target), the source's contact schedule (:func:`contact_schedule`), the floor at
+    z = 0, joint limits, velocity limits and, with ``self_collision``, the robot's
+    collision pairs kept apart. Returns the qpos and the solver's statistics.
     """
     from retarget.constraints import (
         ContactConstraint,
@@ -829,6 +829,11 @@ def refine_robot(
         floor=0.0,
         scale=leg,
         smooth_cutoff_hz=opt.smoothness_hz,
+        # The reference is the per-frame IK, whose accelerations are no motion to keep:
+        # as the smoothness target they raised the jerk on bench_retarget (CMU -> G1
+        # 215 -> 279 rad/s^3, fox 416 -> 452, horse 368 -> 433) and the horse fell in
+        # simulation at 0.6 s instead of 1.1.
+        smooth_relative=False,
         self_collision=opt.self_collision,
         anchors="input",
         reports=False,
