@@ -477,10 +477,12 @@ def build_problem(
         w = data_weight(model, q, terms)
         target = None
         if opt.smooth_relative:
-            track_term = next((t for t in terms if t.name == "tracks"), None)
-            keep = (
-                None if track_term is None else input_agrees(model, q, track_term, AGREE_SIGMAS)  # type: ignore[arg-type]
+            track_term = next(
+                (t for t in terms if isinstance(t, PointTargets) and t.name == "tracks"), None
             )
+            keep = None
+            if track_term is not None:
+                keep = input_agrees(model, q, track_term, AGREE_SIGMAS)
             if ref is not q:
                 # A joint the projection moved was past its range: an artifact there.
                 moved = np.abs(Tangent(model).difference(q, ref)) > 1e-9
