@@ -985,6 +985,7 @@ def refine(
             plain.solver["smooth_relative_dropped"] = True
             spent = sum(p.stats.get("seconds", 0.0) for p in passes) + (redetect_s or 0.0)
             plain.solver["solve_s"] += float(spent)
+            plain.solver["frames_per_s"] = problem.num_frames / max(plain.solver["solve_s"], 1e-12)
             return plain
     stats: dict[str, Any] = {
         "status": sol.status,

@@ -189,6 +189,11 @@ def test_a_refinement_left_violated_is_redone_without_the_target(monkeypatch):
     monkeypatch.setattr(R, "_solve", failing)
     res = refine(m, q, FPS, options=opts)
     assert res.solver.get("smooth_relative_dropped") is True
+    # Both attempts' time is counted, and the CLI's summary says what happened.
+    assert res.solver["frames_per_s"] == pytest.approx(T / res.solver["solve_s"])
+    from act_phys.cli.refine import _table
+
+    assert "redone without the smoothness target" in _table(res)
     monkeypatch.setattr(R, "_solve", real)
     plain = refine(m, q, FPS, options=replace(opts, smooth_relative=False))
     assert np.array_equal(res.qpos, plain.qpos)
@@ -196,4 +201,5 @@ def test_a_refinement_left_violated_is_redone_without_the_target(monkeypatch):
     # Not violated: kept as it is.
     kept = refine(m, q, FPS, options=opts)
     assert "smooth_relative_dropped" not in kept.solver
+    assert "smoothness target" not in _table(kept)
     assert not np.array_equal(kept.qpos, plain.qpos)

@@ -119,6 +119,11 @@ def _table(result: Any) -> str:
     lines.append(
         f"solver: {s['status']}, {s['iterations']} iterations over {int(s.get('windows', 1))} "
         f"window(s), {s['solve_s']:.2f} s ({s['frames_per_s']:.1f} frames/s)"
+        + (
+            "; redone without the smoothness target, which left a constraint violated"
+            if s.get("smooth_relative_dropped")
+            else ""
+        )
     )
     return "\n".join(lines)
 
