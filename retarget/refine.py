@@ -58,7 +58,10 @@ model's ``act_phys_scale``, about a leg length):
   solved at once on two cores;
 - an input whose bodies already interpenetrate is first refined without the
   self-collision constraint (the tracks pull the limb out; held apart from the start
-  it could not pass the bodies in its way), then with it from there.
+  it could not pass the bodies in its way), then with it from there, the tracks'
+  outlier weights judged again on the first pass's result (:func:`rejudged`: the
+  bird's leg driven into its hips ended 40 mm from its four tracks, MPJPE 10.90 →
+  10.65 mm).
 """
 
 from __future__ import annotations
@@ -112,6 +115,7 @@ __all__ = [
     "build_problem",
     "data_weight",
     "refine",
+    "rejudged",
     "slides_from_tracks",
 ]
 
@@ -543,6 +547,30 @@ def build_problem(
     return problem, info
 
 
+def rejudged(problem: Problem, qpos: Array) -> Problem:
+    """``problem`` with its track term's per-track outlier weights judged again at
+    ``qpos`` (T, nq): each the larger of its weight at the input and at ``qpos``
+    (:meth:`retarget.terms.PointTargets.track_weights`)."""
+    fr = _frames_at(problem.model, qpos)
+    terms = []
+    for t in problem.terms:
+        if isinstance(t, PointTargets) and t.name == "tracks" and t.track_weight is not None:
+            new = np.maximum(t.track_weight, t.track_weights(fr))
+            t = PointTargets(
+                t.points,
+                t.targets,
+                t.weights,
+                sigma=t.sigma,
+                huber=t.huber_c,
+                outlier=t.outlier,
+                name=t.name,
+                track_weight=new,
+                rigid_consensus=t.rigid_consensus,
+            )
+        terms.append(t)
+    return replace(problem, terms=tuple(terms))
+
+
 def _frames_at(model: mujoco.MjModel, qpos: ArrayLike, jac: bool = False) -> Frames:
     """Kinematics of ``qpos`` (T, nq) by a one-off single-threaded sweep."""
     sw = Sweep(model, threads=1)
@@ -959,6 +987,11 @@ def refine(
         first = _solve(free, start, opt, None)
         passes.append(first)
         start = first.qpos
+        # The tracks' outlier weights were judged at the input, where the limb sits in
+        # the body and its few tracks disagree with it (a bird's leg kept 0.55–0.72 on
+        # its four, and ended 40 mm from them). Judged again where the free pass took
+        # it, they regain what they lost; a distractor agrees with neither.
+        problem = rejudged(problem, first.qpos)
     sol = _solve(problem, start, opt, progress)
     passes.append(sol)
     if bar is not None:

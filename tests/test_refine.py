@@ -434,3 +434,40 @@ def test_cli_refines_a_qpos_file_and_never_overwrites(tmp_path):
     doc = json.loads(rep.read_text())
     assert doc["solver"]["windows"] >= 2 and doc["solver"]["chains"] == 1
     assert main([*args, "--workers", "0"]) == 2
+
+
+def test_rejudged_restores_the_weight_of_tracks_that_agree_once_the_limb_is_back():
+    # One track per body (no neighbour to agree with), on the straight biped. The
+    # input bends the left knee in 80 % of the frames, so the shin's and the foot's
+    # tracks are judged outliers; a distractor drifts away in every frame. Judged
+    # again at the straight pose, the shin's and foot's tracks get their weight back
+    # and the distractor stays out; the others keep theirs.
+    from retarget.optimize import Problem
+    from retarget.refine import rejudged
+    from retarget.terms import BlendedPoints, PointTargets
+
+    m = biped()
+    Tn = 40
+    straight = standing(Tn)
+    names = ["pelvis", "thigh_l", "shin_l", "foot_l", "thigh_r", "shin_r"]
+    pts = PointSet(np.array([m.body(n).id for n in names]), np.tile([[0.02, 0.0, -0.1]], (6, 1)))
+    fr = Sweep(m, threads=1)(straight, jac=False)
+    tgt = fr.points(None, pts.bodies, pts.local)
+    drift = tgt[:, :1] + np.linspace(0.0, 0.5, Tn)[:, None, None] * np.array([1.0, 0, 0])
+    tgt = np.concatenate([tgt, drift], axis=1)
+    blend = BlendedPoints.from_pointset(
+        PointSet(np.append(pts.bodies, m.body("pelvis").id), np.vstack([pts.local, [0, 0, 0]]))
+    )
+    term = PointTargets(blend, tgt, sigma=0.01, outlier=3.0, rigid_consensus=True, name="tracks")
+    bent = straight.copy()
+    bent[8:, m.joint("knee_l").qposadr[0]] = 0.8
+    problem = Problem(m, bent, FPS, (term,))
+    term.prepare(Sweep(m, threads=1)(bent, jac=False))
+    before = term.track_weight.copy()
+    limb, rest, distractor = [2, 3], [0, 1, 4, 5], 6
+    assert before[limb].max() < 0.1 and before[rest].min() > 0.99 and before[distractor] < 0.1
+    after = rejudged(problem, straight).terms[0].track_weight
+    assert after[limb].min() > 0.99 and after[rest].min() > 0.99 and after[distractor] < 0.1
+    assert np.all(after >= before)
+    assert term.track_weight is not after  # the original problem is left as it was
+    assert np.array_equal(term.track_weight, before)
