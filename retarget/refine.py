@@ -555,18 +555,7 @@ def rejudged(problem: Problem, qpos: Array) -> Problem:
     terms = []
     for t in problem.terms:
         if isinstance(t, PointTargets) and t.name == "tracks" and t.track_weight is not None:
-            new = np.maximum(t.track_weight, t.track_weights(fr))
-            t = PointTargets(
-                t.points,
-                t.targets,
-                t.weights,
-                sigma=t.sigma,
-                huber=t.huber_c,
-                outlier=t.outlier,
-                name=t.name,
-                track_weight=new,
-                rigid_consensus=t.rigid_consensus,
-            )
+            t = t.with_track_weight(np.maximum(t.track_weight, t.track_weights(fr)))
         terms.append(t)
     return replace(problem, terms=tuple(terms))
 

@@ -318,6 +318,13 @@ class PointTargets(Term):
         self.rigid_consensus = bool(rigid_consensus)
 
     def slice(self, start: int, stop: int) -> PointTargets:
+        return self._copy(start, stop, self.track_weight)
+
+    def with_track_weight(self, track_weight: Array) -> PointTargets:
+        """The same term with the per-track weights ``track_weight`` (K,)."""
+        return self._copy(0, self.targets.shape[0], track_weight)
+
+    def _copy(self, start: int, stop: int, track_weight: Array | None) -> PointTargets:
         return PointTargets(
             self.points,
             self.targets[start:stop],
@@ -326,7 +333,7 @@ class PointTargets(Term):
             huber=self.huber_c,
             outlier=self.outlier,
             name=self.name,
-            track_weight=self.track_weight,
+            track_weight=track_weight,
             rigid_consensus=self.rigid_consensus,
         )
 
