@@ -4,6 +4,7 @@ clean input stays put, and the CLI writes what it says (never over its input).""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import mujoco
 import numpy as np
@@ -330,15 +331,28 @@ def test_windows_agree_with_one_window():
     q[:, 2] -= 0.02 * np.sin(np.linspace(0, np.pi, T))  # sinks in and out
     knee = m.joint("knee_r").qposadr[0]
     q[:, knee] += 0.2 * np.sin(np.linspace(0, 2 * np.pi, T))
-    one = refine(m, q, FPS, options=QUIET)
+    # The default closeness is nearly an L1 norm, whose minimum is flat along the
+    # corrections it leaves (a whole-clip solve from the one-piece result still moves
+    # an ankle 0.02 rad for 1 % of objective); stationarity in the joints is checked
+    # with the least-squares closeness, in the objective with both.
+    lsq = {"closeness_rel": 0.05, "closeness_max_rad": 0.05, "closeness_huber": 2.0}
+    for close, move_tol in ((lsq, 2e-3), ({}, None)):
+        _windows_agree(m, q, close, move_tol)
+
+
+def _windows_agree(m, q, close, move_tol):
+    one = refine(m, q, FPS, options=replace(QUIET, **close))
     f_one = sum(one.objective_after.values())
     jerk_one = np.abs(np.diff(np.diff(one.qpos[:, 7:], axis=0), n=2, axis=0)).max()
-    problem, _ = build_problem(m, q, FPS, options=QUIET)
+    problem, _ = build_problem(m, q, FPS, options=replace(QUIET, **close))
     # Windows in one sequence, and in two chains solved at once in threads (the
     # default on two cores).
     for workers, n_chains in ((1, 1), (None, 2)):
         win = refine(
-            m, q, FPS, options=RefineOptions(reports=False, window=16, overlap=6, workers=workers)
+            m,
+            q,
+            FPS,
+            options=RefineOptions(reports=False, window=16, overlap=6, workers=workers, **close),
         )
         assert win.solver["windows"] >= 3
         assert win.solver["chains"] == n_chains
@@ -347,10 +361,13 @@ def test_windows_agree_with_one_window():
         # what must hold is that the stitched clip is as good a solution of the
         # whole-clip problem: no higher objective, and a whole-clip solve started from
         # it stays there.
-        assert sum(win.objective_after.values()) <= 1.01 * f_one
+        f_win = sum(win.objective_after.values())
+        assert f_win <= 1.01 * f_one
         again = solve(problem, win.qpos)
-        diff = np.abs(Tangent(m).difference(again.qpos, win.qpos))
-        assert diff.max() < 2e-3  # rad or m
+        assert sum(again.objective.values()) >= 0.99 * f_win
+        if move_tol is not None:
+            diff = np.abs(Tangent(m).difference(again.qpos, win.qpos))
+            assert diff.max() < move_tol  # rad or m
         assert _lowest(m, win.qpos) >= -1e-4
         # No seam: the jerk at the window joins is no larger than elsewhere.
         v = np.diff(win.qpos[:, 7:], axis=0)
@@ -471,3 +488,24 @@ def test_rejudged_restores_the_weight_of_tracks_that_agree_once_the_limb_is_back
     assert np.all(after >= before)
     assert term.track_weight is not after  # the original problem is left as it was
     assert np.array_equal(term.track_weight, before)
+
+
+def test_smoothness_is_relative_to_a_least_squares_closeness():
+    """The smoothness's data weight counts the closeness as least squares at
+    smooth_closeness_rel, whatever the (robust, stiffer) closeness refine optimises:
+    without tracks the smoothness scale follows smooth_closeness_rel alone."""
+    m = biped()
+    q = standing(30)
+    knee = m.joint("knee_r").qposadr[0]
+    q[:, knee] += 0.2 * np.sin(np.linspace(0, 2 * np.pi, 30))
+
+    def smooth_sigma(**kw):
+        problem, _ = build_problem(m, q, FPS, options=replace(QUIET, **kw))
+        (sm,) = [t for t in problem.terms if t.name == "smoothness"]
+        return sm.sigma
+
+    base = smooth_sigma()
+    stiffer = smooth_sigma(closeness_rel=0.005, closeness_max_rad=0.005, closeness_huber=None)
+    assert np.abs(stiffer - base).max() <= 1e-12 * np.abs(base).max()
+    doubled = smooth_sigma(smooth_closeness_rel=0.1)
+    assert np.allclose(doubled, 2.0 * base, rtol=1e-9, atol=0)
