@@ -1,7 +1,7 @@
 """retarget.refine against ground truth: artifacts removed, tracks kept, speed.
 
 Run: ``python benchmarks/bench_refine.py [--clips fox,cmu] [--artifacts skate,limit]
-[--frames 90] [--no-speed] [--no-quality] [--regenerate-gt]``.
+[--frames 90] [--no-speed] [--no-quality] [--regenerate-gt] [--sparse]``.
 
 Ground truth
     The CMU human (examples/data/cmu_01_01.bvh, 120 fps resampled to 30 fps, the first
@@ -48,7 +48,12 @@ own skating there. Goals (issue 5): skating −90 %, penetration −95 %, joint-
 the corrupted input's.
 
 Speed: the fox Walk looped to 200 and 1000 frames, corrupted by penetration, refined
-with its tracks (windows of 64, overlap 16): setup time, solve time, frames/s.
+with its tracks (windows of 64, overlap 16): setup time, solve time, frames/s; the last
+row is the other closeness (``RefineOptions.sparse``, or the default under ``--sparse``)
+at 1000 frames, for the ratio of the two within one run.
+
+``--sparse``: every refine (the rows, the exact-track floor, the speed rows) with
+``RefineOptions.sparse`` instead of the defaults.
 """
 
 from __future__ import annotations
@@ -81,6 +86,15 @@ MAGNITUDE = {  # relative to scale (m) unless rad
 GT_DIR = Path(__file__).resolve().parent / "data"
 #: Set by ``--regenerate-gt``: clean every clip anew and store the result.
 REGENERATE_GT = False
+#: Set by ``--sparse``: refine with RefineOptions.sparse instead of the defaults.
+SPARSE = False
+
+
+def options(**kw):
+    """The refine options of this run (``kw`` on top)."""
+    from retarget.refine import RefineOptions
+
+    return RefineOptions.sparse(**kw) if SPARSE else RefineOptions(**kw)
 
 
 def _gt_path(name, frames):
@@ -436,7 +450,7 @@ def fmt(d):
 
 
 def quality(clips, artifacts, frames):
-    from retarget.refine import RefineOptions, refine
+    from retarget.refine import refine
 
     rng = np.random.default_rng(0)
     header = "clip     artifact   motion   " + " ".join(f"{c:>8s}" for c in COLS) + "   time s"
@@ -461,7 +475,7 @@ def quality(clips, artifacts, frames):
             tracks=clip.exact_tracks(),
             skin=clip.skin,
             joint_map=clip.jm,
-            options=RefineOptions(reports=False),
+            options=options(reports=False),
         )
         print(f"{name:8s} {'gt':10s} {'exact-tr':8s} {fmt(clip.metrics(exact.qpos))}")
         for art in artifacts:
@@ -479,7 +493,7 @@ def quality(clips, artifacts, frames):
                 tracks=clip.tracks,
                 skin=clip.skin,
                 joint_map=clip.jm,
-                options=RefineOptions(reports=False),
+                options=options(reports=False),
             )
             t_ref = time.perf_counter() - t0
             q_ik, t_ik = ik_baseline(clip, qc)
@@ -525,7 +539,15 @@ def speed():
     per = {}
     parts = ("linearize", "assemble", "factor", "solve", "line_search", "sweep")
     split = {}
-    for T, workers in ((200, None), (1000, None), (1000, 1)):
+    # The last row: RefineOptions.sparse (or the default under --sparse) on the same
+    # case, for the ratio of the two within one run.
+    other = RefineOptions if SPARSE else RefineOptions.sparse
+    for T, workers, make in (
+        (200, None, options),
+        (1000, None, options),
+        (1000, 1, options),
+        (1000, None, other),
+    ):
         from act_phys.corrupt import inject
         from act_phys.tracks import Tracks
 
@@ -541,17 +563,19 @@ def speed():
             tracks=tracks,
             skin=base.skin,
             joint_map=base.jm,
-            options=RefineOptions(reports=False, workers=workers),
+            options=make(reports=False, workers=workers),
         )
         total = time.perf_counter() - t0
         s = res.solver
-        if workers is None:
-            per[T] = s["solve_s"] / T
-        split[(T, int(s["chains"]))] = (s["solve_s"], {k: s[k] for k in parts})
+        label = "" if make is options else ("  default" if SPARSE else "  sparse")
+        if not label:
+            if workers is None:
+                per[T] = s["solve_s"] / T
+            split[(T, int(s["chains"]))] = (s["solve_s"], {k: s[k] for k in parts})
         print(
             f"{T:7d} {int(s['chains']):7d} {s['setup_s']:8.2f} {s['solve_s']:8.2f} "
             f"{T / s['solve_s']:9.1f} {1000 * s['solve_s'] / T:9.2f} {s['iterations']:6d} "
-            f"{int(s['factorizations']):8d}   (total {total:.1f} s)"
+            f"{int(s['factorizations']):8d}   (total {total:.1f} s){label}"
         )
     print(f"per-frame cost 1000 vs 200 frames: {per[1000] / per[200]:.2f}x")
     print("where the time goes at 1000 frames (s, summed over the chains' threads):")
@@ -572,12 +596,16 @@ def main(argv=None):
     ap.add_argument("--no-speed", action="store_true")
     ap.add_argument("--no-quality", action="store_true")
     ap.add_argument(
+        "--sparse", action="store_true", help="refine with RefineOptions.sparse throughout"
+    )
+    ap.add_argument(
         "--regenerate-gt",
         action="store_true",
         help="clean the ground truths anew with the current refine and store them",
     )
     args = ap.parse_args(argv)
-    global REGENERATE_GT
+    global REGENERATE_GT, SPARSE
+    SPARSE = args.sparse
     print(f"machine: {machine()}")
     print(f"mujoco {mujoco.__version__}, numpy {np.__version__}")
     if args.regenerate_gt:

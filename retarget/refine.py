@@ -26,28 +26,19 @@ model's ``act_phys_scale``, about a leg length):
   (:meth:`retarget.terms.PointTargets.consensus_residuals`: a snake's tail bent into
   the floor in the frames its tracks were seen kept none of them, and refine left it
   there, 24 mm off its tracks against 9.7 now);
-- closeness: 0.01 s position-equivalent per dof (a joint's rotation scale is that over
-  its lever, :func:`retarget.terms.dof_levers`, at most 0.01 rad so that small distal
+- closeness: 0.05 s position-equivalent per dof (a joint's rotation scale is that over
+  its lever, :func:`retarget.terms.dof_levers`, at most 0.05 rad so that small distal
   bodies are not spun to satisfy a constraint), to the input projected onto the joint
-  ranges, with a Huber loss at 0.25σ per joint: nearly an L1 norm, the prior of a
-  correction that is sparse. Within 0.25σ (2.5 mm on a 1 m character) the input is as
-  stiff as a track, so noise of a track's size moves it little; beyond, the input's
-  pull is a constant 2 × 0.25 / 0.01 s, which is what a least-squares closeness at
-  0.05 s (the earlier default) pulled with 0.0625 s away (62 mm on a 1 m character):
-  where tracks agree that the input is far off (a limb through the body, a dragged
-  foot) they still win. Against that least-squares closeness, on the benchmark: MPJPE
-  to the ground truth on the clean rows fox 2.75 → 1.84 mm, horse 2.88 → 2.21, bird
-  5.19 → 3.57, and lower on every corrupted row (fox ``selfpen`` 10.09 → 7.38); 0.75σ
-  held the fox's limb in its body (``selfpen`` 22 mm), 0.005 s at 0.125σ broke the
-  CMU ``selfpen`` track goal;
+  ranges; weak next to the tracks (each body carries several at 0.01 s) but the only
+  pull where there are none; Huber at 2σ per joint, so that where the input is bent
+  far from what its tracks agree on (a limb through the body or past its limit) the
+  input's pull is bounded and the tracks win (on the CMU limit artifact, track error
+  1.51 → 1.02 × the ground truth's). :meth:`RefineOptions.sparse` is the alternative
+  for accuracy over speed (below);
 - smoothness: a second-order low pass at 6 Hz of each dof relative to its data weight
   (the diagonal of the tracks' and closeness' Gauss–Newton Hessian,
-  :func:`data_weight`, the closeness counted as least squares at
-  ``smooth_closeness_rel`` = 0.05 s: the robust closeness is stiff only next to the
-  input, and a low pass relative to that stiffness over-smoothed: fox clean jerk
-  309 → 217 rad/s³, the ground truth's 317, and fox ``float`` MPJPE 3.8 → 8.6 mm, at
-  0.01 s and 0.1σ): gait content is below 5 Hz, capture jitter and track noise above;
-  4 Hz fought the contact phases' onsets in the benchmark. It penalises the
+  :func:`data_weight`): gait content is below 5 Hz, capture jitter and track noise
+  above; 4 Hz fought the contact phases' onsets in the benchmark. It penalises the
   departure from the input's own accelerations low-passed at 6 Hz
   (:func:`retarget.terms.smoothness_target`), not the accelerations themselves: a
   quadratic low pass takes 7 % off a 3 Hz swing, and the benchmark's ground truths
@@ -72,6 +63,22 @@ model's ``act_phys_scale``, about a leg length):
   outlier weights judged again on the first pass's result (:func:`rejudged`: the
   bird's leg driven into its hips ended 40 mm from its four tracks, MPJPE 10.90 →
   10.65 mm).
+
+Accuracy over speed: :meth:`RefineOptions.sparse` makes the closeness nearly an L1
+norm, the prior of a correction that is sparse: 0.01 s (rotations at most 0.01 rad)
+with a Huber loss at 0.25σ. Within 0.25σ of the input (2.5 mm on a 1 m character) a
+dof is as stiff as one track, so noise of a track's size moves it little; beyond, the
+input pulls with a constant force, the one the default closeness pulls with 0.0625 s
+(62 mm) away, so that tracks that agree on a large correction still win. The
+smoothness stays relative to the default closeness (``smooth_closeness_rel``): a low
+pass relative to the stiff one over-smoothed (fox clean jerk 309 → 217 rad/s³, the
+ground truth's 317; fox ``float`` MPJPE 3.8 → 8.6 mm). On the benchmark it lowers the
+MPJPE to the ground truth on every row (clean: fox 2.75 → 1.84 mm, horse 2.88 → 2.21,
+bird 5.19 → 3.57, CMU 1.23 → 0.91; fox ``selfpen`` 10.09 → 7.38) for about 1.5× the
+Gauss–Newton iterations: IRLS converges linearly on a kink, and the solve is below 60
+frames/s on the benchmark's fox. Not the default for that reason. A threshold of 0.75σ
+held the fox's limb in its body (``selfpen`` 22 mm); 0.005 s at 0.125σ broke the CMU
+``selfpen`` track goal.
 """
 
 from __future__ import annotations
@@ -155,10 +162,10 @@ class RefineOptions:
         rotation scale of the closeness term), ``closeness_huber`` (σ, None: least
         squares; bounds the input's pull so that many tracks that agree win over an
         input bent far from them), ``smooth_cutoff_hz`` (None: no
-        smoothness), ``smooth_closeness_rel`` (the closeness scale the smoothness is
-        relative to: the smoothness's data weight counts the closeness as least
-        squares at this scale, its rotations capped at ``closeness_max_rad`` times
-        this over ``closeness_rel``), ``smooth_relative`` (the smoothness term penalises second
+        smoothness), ``smooth_closeness_rel`` (None: the smoothness is relative to the
+        closeness itself; a scale: to a least-squares closeness at that scale, its
+        rotations capped at ``closeness_max_rad`` times it over ``closeness_rel``, as
+        :meth:`sparse` sets), ``smooth_relative`` (the smoothness term penalises second
         differences relative to the input's own low-passed at the cut-off,
         :func:`retarget.terms.smoothness_target`, so that what is smoothed is the
         correction and the input's jitter, not its motion; dropped where the input
@@ -202,11 +209,11 @@ class RefineOptions:
     track_huber: float | None = 2.0
     track_outlier: float | None = 3.0
     keypoint_sigma_rel: float = 0.01
-    closeness_rel: float = 0.01
-    closeness_max_rad: float = 0.01
-    closeness_huber: float | None = 0.25
+    closeness_rel: float = 0.05
+    closeness_max_rad: float = 0.05
+    closeness_huber: float | None = 2.0
     smooth_cutoff_hz: float | None = 6.0
-    smooth_closeness_rel: float = 0.05
+    smooth_closeness_rel: float | None = None
     smooth_relative: bool = True
     lever_min_rel: float = 0.05
     contacts: bool = True
@@ -237,7 +244,6 @@ class RefineOptions:
             "keypoint_sigma_rel",
             "closeness_rel",
             "closeness_max_rad",
-            "smooth_closeness_rel",
             "lever_min_rel",
             "tolerance_rel",
         ):
@@ -248,7 +254,7 @@ class RefineOptions:
             raise InputError(
                 f"RefineOptions.smooth_cutoff_hz must be > 0 or None, got {self.smooth_cutoff_hz!r}"
             )
-        for name in ("slide_travel_rel", "redetect_depth_rel"):
+        for name in ("slide_travel_rel", "redetect_depth_rel", "smooth_closeness_rel"):
             v = getattr(self, name)
             if v is not None and not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise InputError(f"RefineOptions.{name} must be > 0 or None, got {v!r}")
@@ -272,6 +278,19 @@ class RefineOptions:
             raise InputError(
                 f"RefineOptions.overlap must be in (2, window/2], got {self.overlap!r}"
             )
+
+    @classmethod
+    def sparse(cls, **overrides: Any) -> RefineOptions:
+        """Options with the nearly-L1 closeness (module docstring): closer to the
+        input where its tracks agree with it, about 1.5× the solver iterations.
+        ``overrides`` set any other field."""
+        base: dict[str, Any] = {
+            "closeness_rel": 0.01,
+            "closeness_max_rad": 0.01,
+            "closeness_huber": 0.25,
+            "smooth_closeness_rel": 0.05,
+        }
+        return cls(**{**base, **overrides})
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {}
@@ -499,11 +518,14 @@ def build_problem(
         # Each dof is low-passed at the cut-off relative to everything that pulls it
         # (tracks, keypoints, closeness): the data weight per dof is the diagonal of
         # their Gauss–Newton Hessian at the input, so tracks' noise is filtered as
-        # much as the input's own jitter. The closeness counts as least squares at
-        # smooth_closeness_rel: a robust one is stiff only within its Huber threshold
-        # of the input, which a correction leaves.
-        smooth_close = Closeness(model, ref, closeness_sigma(opt.smooth_closeness_rel))
-        w = data_weight(model, q, [*data_terms, smooth_close])
+        # much as the input's own jitter. With smooth_closeness_rel the closeness
+        # counts as least squares at that scale: a sparse one is stiff only within its
+        # Huber threshold of the input, which a correction leaves.
+        if opt.smooth_closeness_rel is None:
+            w = data_weight(model, q, terms)
+        else:
+            smooth_close = Closeness(model, ref, closeness_sigma(opt.smooth_closeness_rel))
+            w = data_weight(model, q, [*data_terms, smooth_close])
         target = None
         if opt.smooth_relative:
             track_term = next(

@@ -834,11 +834,6 @@ def refine_robot(
         # 215 -> 279 rad/s^3, fox 416 -> 452, horse 368 -> 433) and the horse fell in
         # simulation at 0.6 s instead of 1.1.
         smooth_relative=False,
-        # Weak and least squares: the reference is the per-frame IK, whose jitter is
-        # what this smooths away; refine's near-L1 closeness would keep it.
-        closeness_rel=0.05,
-        closeness_max_rad=0.05,
-        closeness_huber=2.0,
         self_collision=opt.self_collision,
         anchors="input",
         reports=False,

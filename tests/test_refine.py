@@ -331,12 +331,13 @@ def test_windows_agree_with_one_window():
     q[:, 2] -= 0.02 * np.sin(np.linspace(0, np.pi, T))  # sinks in and out
     knee = m.joint("knee_r").qposadr[0]
     q[:, knee] += 0.2 * np.sin(np.linspace(0, 2 * np.pi, T))
-    # The default closeness is nearly an L1 norm, whose minimum is flat along the
-    # corrections it leaves (a whole-clip solve from the one-piece result still moves
-    # an ankle 0.02 rad for 1 % of objective); stationarity in the joints is checked
-    # with the least-squares closeness, in the objective with both.
-    lsq = {"closeness_rel": 0.05, "closeness_max_rad": 0.05, "closeness_huber": 2.0}
-    for close, move_tol in ((lsq, 2e-3), ({}, None)):
+    # RefineOptions.sparse's closeness is nearly an L1 norm, whose minimum is flat
+    # along the corrections it leaves (a whole-clip solve from the one-piece result
+    # still moves an ankle 0.02 rad for 1 % of objective): stationarity in the joints
+    # is checked with the default closeness, in the objective with both.
+    sparse = RefineOptions.sparse()
+    fields = ("closeness_rel", "closeness_max_rad", "closeness_huber", "smooth_closeness_rel")
+    for close, move_tol in (({}, 2e-3), ({f: getattr(sparse, f) for f in fields}, None)):
         _windows_agree(m, q, close, move_tol)
 
 
@@ -451,6 +452,13 @@ def test_cli_refines_a_qpos_file_and_never_overwrites(tmp_path):
     doc = json.loads(rep.read_text())
     assert doc["solver"]["windows"] >= 2 and doc["solver"]["chains"] == 1
     assert main([*args, "--workers", "0"]) == 2
+    # --sparse: RefineOptions.sparse, recorded in the report.
+    assert doc["options"]["closeness_rel"] == 0.05
+    assert main([*args, "--sparse"]) == 0
+    doc = json.loads(rep.read_text())
+    assert doc["options"]["closeness_rel"] == 0.01
+    assert doc["options"]["smooth_closeness_rel"] == 0.05
+    assert doc["report_after"]["penetration_max_mm"] < 0.1
 
 
 def test_rejudged_restores_the_weight_of_tracks_that_agree_once_the_limb_is_back():
@@ -491,21 +499,34 @@ def test_rejudged_restores_the_weight_of_tracks_that_agree_once_the_limb_is_back
 
 
 def test_smoothness_is_relative_to_a_least_squares_closeness():
-    """The smoothness's data weight counts the closeness as least squares at
-    smooth_closeness_rel, whatever the (robust, stiffer) closeness refine optimises:
-    without tracks the smoothness scale follows smooth_closeness_rel alone."""
+    """With smooth_closeness_rel the smoothness's data weight counts the closeness as
+    least squares at that scale, whatever the (sparse, stiffer) closeness refine
+    optimises: without tracks the smoothness scale follows smooth_closeness_rel
+    alone. Without it (the default), the closeness itself."""
     m = biped()
     q = standing(30)
     knee = m.joint("knee_r").qposadr[0]
     q[:, knee] += 0.2 * np.sin(np.linspace(0, 2 * np.pi, 30))
 
-    def smooth_sigma(**kw):
-        problem, _ = build_problem(m, q, FPS, options=replace(QUIET, **kw))
+    def smooth_sigma(options):
+        problem, _ = build_problem(m, q, FPS, options=options)
         (sm,) = [t for t in problem.terms if t.name == "smoothness"]
         return sm.sigma
 
-    base = smooth_sigma()
-    stiffer = smooth_sigma(closeness_rel=0.005, closeness_max_rad=0.005, closeness_huber=None)
-    assert np.abs(stiffer - base).max() <= 1e-12 * np.abs(base).max()
-    doubled = smooth_sigma(smooth_closeness_rel=0.1)
-    assert np.allclose(doubled, 2.0 * base, rtol=1e-9, atol=0)
+    base = smooth_sigma(QUIET)
+    sparse = RefineOptions.sparse(reports=False, window=None)
+    assert sparse.closeness_rel == 0.01 and sparse.smooth_closeness_rel == 0.05
+    for opt in (
+        sparse,
+        replace(sparse, closeness_rel=0.005, closeness_max_rad=0.005, closeness_huber=None),
+    ):
+        # Relative to a least-squares closeness at 0.05: the default's scale.
+        assert np.abs(smooth_sigma(opt) - base).max() <= 1e-12 * np.abs(base).max()
+    assert np.allclose(
+        smooth_sigma(replace(sparse, smooth_closeness_rel=0.1)), 2.0 * base, rtol=1e-9, atol=0
+    )
+    # The default follows its own closeness: a stiffer one smooths more.
+    stiff = smooth_sigma(replace(QUIET, closeness_rel=0.025, closeness_max_rad=0.025))
+    assert np.allclose(stiff, 0.5 * base, rtol=1e-9, atol=0)
+    with pytest.raises(InputError, match="smooth_closeness_rel"):
+        RefineOptions(smooth_closeness_rel=0.0)

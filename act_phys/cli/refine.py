@@ -80,6 +80,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-contacts", action="store_true", help="no contact schedule")
     p.add_argument("--no-self-collision", action="store_true", help="skip self-collision")
     p.add_argument("--iterations", type=int, help="Gauss–Newton iterations per window")
+    p.add_argument(
+        "--sparse",
+        action="store_true",
+        help="nearly-L1 closeness (RefineOptions.sparse): closer to the input where the "
+        "tracks agree with it, about 1.5x the solve time",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -158,7 +164,8 @@ def run(args: argparse.Namespace) -> int:
         if args.iterations is None
         else SolverOptions(max_iterations=args.iterations)
     )
-    opt = RefineOptions(
+    make = RefineOptions.sparse if args.sparse else RefineOptions
+    opt = make(
         floor=_floor(args.floor),
         contacts=not args.no_contacts,
         self_collision=not args.no_self_collision,
@@ -208,6 +215,7 @@ def run(args: argparse.Namespace) -> int:
             "clip": args.clip,
             "tracks": str(args.tracks or ""),
         }
+        doc["options"] = opt.to_dict()
         with atomic_path(args.json) as tmp:
             with open(tmp, "w") as f:
                 json.dump(doc, f, indent=2, default=_jsonable)
