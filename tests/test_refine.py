@@ -530,3 +530,36 @@ def test_smoothness_is_relative_to_a_least_squares_closeness():
     assert np.allclose(stiff, 0.5 * base, rtol=1e-9, atol=0)
     with pytest.raises(InputError, match="smooth_closeness_rel"):
         RefineOptions(smooth_closeness_rel=0.0)
+
+
+def test_sparse_closeness_moves_a_clean_input_less_under_noisy_tracks_and_still_repairs():
+    """RefineOptions.sparse's nearly-L1 closeness holds the input where its tracks agree
+    with it to within their noise (5 mm on 40 tracks), and still lets them pull a knee
+    bent 0.4 rad back. Measured over three noise seeds: clean 1.18 mm moved against
+    the default's 1.45; bent 1.18–1.21 mm from the truth against 1.50–1.54 (input 11.35).
+    """
+    m = biped()
+    T = 40
+    q = standing(T)
+    knee = m.joint("knee_r").qposadr[0]
+    q[:, knee] += 0.15 * np.sin(np.linspace(0, 2 * np.pi, T))
+    tracks, skin = _tracks_on(m, q, np.random.default_rng(7))
+    noise = np.random.default_rng(5).normal(0, 0.005, tracks.positions.shape)
+    noisy = Tracks(tracks.positions + noise, fps=FPS)
+    bent = q.copy()
+    bent[10:30, knee] += 0.4
+    ids = np.arange(1, m.nbody)
+    truth = Sweep(m)(q, jac=False).xpos[:, ids]
+
+    def error(qq):
+        return float(np.linalg.norm(Sweep(m)(qq, jac=False).xpos[:, ids] - truth, axis=-1).mean())
+
+    sparse = RefineOptions.sparse(reports=False, window=None)
+    err = {
+        (name, which): error(refine(m, inp, FPS, tracks=noisy, skin=skin, options=o).qpos)
+        for name, o in (("default", QUIET), ("sparse", sparse))
+        for which, inp in (("clean", q), ("bent", bent))
+    }
+    assert err["sparse", "clean"] < 0.9 * err["default", "clean"]
+    assert err["sparse", "bent"] < 0.9 * err["default", "bent"]
+    assert err["sparse", "bent"] < 0.15 * error(bent)
