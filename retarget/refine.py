@@ -506,12 +506,10 @@ def build_problem(
 
     def closeness_sigma(rel: float) -> Array:
         s = rel * scale / lever
-        # (Not rescaled at closeness_rel itself: max_rad·rel/rel is not max_rad in
-        # floating point, and the benchmark's rows move with such perturbations.)
-        cap = opt.closeness_max_rad
-        if rel != opt.closeness_rel:
-            cap = opt.closeness_max_rad * rel / opt.closeness_rel
-        s[rot] = np.minimum(s[rot], cap)
+        # The ratio first: rel / rel is exactly 1, while max_rad · rel / rel is not
+        # max_rad in floating point (0.05000000000000001), and the benchmark's rows
+        # move with such perturbations.
+        s[rot] = np.minimum(s[rot], opt.closeness_max_rad * (rel / opt.closeness_rel))
         return s
 
     sig_c = closeness_sigma(opt.closeness_rel)
