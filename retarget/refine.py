@@ -919,17 +919,15 @@ def refine(
     """
     opt = options if options is not None else RefineOptions()
     t0 = time.perf_counter()
-    problem, info = build_problem(
-        model,
-        qpos,
-        fps,
-        tracks=tracks,
-        skin=skin,
-        contacts=contacts,
-        joint_map=joint_map,
-        keypoints=keypoints,
-        options=opt,
-    )
+    # What refine passes on unchanged to build_problem and to its own second passes.
+    inputs: dict[str, Any] = {
+        "tracks": tracks,
+        "skin": skin,
+        "contacts": contacts,
+        "joint_map": joint_map,
+        "keypoints": keypoints,
+    }
+    problem, info = build_problem(model, qpos, fps, **inputs, options=opt)
     setup = time.perf_counter() - t0
     q0 = problem.qpos if init is None else np.asarray(init, dtype=np.float64)
     obj_before, viol_before = evaluate(problem, q0)
@@ -967,11 +965,7 @@ def refine(
                 model,
                 qpos,
                 fps,
-                tracks=tracks,
-                skin=info["skin"],
-                contacts=False,
-                joint_map=joint_map,
-                keypoints=keypoints,
+                **{**inputs, "skin": info["skin"], "contacts": False},
                 init=init,
                 options=replace(opt, reports=False, self_collision=False, progress=False),
             )
@@ -1044,16 +1038,7 @@ def refine(
         # snake bent past its joint limits the target's first pass led the second to
         # stall 2.4 mm in the floor, a path the plain smoothness does not take.
         plain = refine(
-            model,
-            qpos,
-            fps,
-            tracks=tracks,
-            skin=skin,
-            contacts=contacts,
-            joint_map=joint_map,
-            keypoints=keypoints,
-            init=init,
-            options=replace(opt, smooth_relative=False),
+            model, qpos, fps, **inputs, init=init, options=replace(opt, smooth_relative=False)
         )
         if worst_violation(problem, plain.violation_after) < worst:
             plain.solver["smooth_relative_dropped"] = True
