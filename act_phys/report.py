@@ -77,7 +77,9 @@ __all__ = [
     "SUMMARY_KEYS",
     "Gate",
     "Report",
+    "comparison_series",
     "parse_gate",
+    "plot_comparison",
 ]
 
 SCHEMA_VERSION = "1.1"
@@ -545,6 +547,172 @@ class Report:
             fig.savefig(tmp, dpi=110)
         plt.close(fig)
         return out
+
+
+# ====================================================================== comparison
+
+#: Panels of :func:`plot_comparison`: (series key of :func:`comparison_series`, y label,
+#: summary keys quoted in the panel title with their units).
+COMPARISON_PANELS: tuple[tuple[str, str, tuple[tuple[str, str], ...]], ...] = (
+    (
+        "lowest_mm",
+        "lowest point (mm)",
+        (("penetration_max_mm", "penetration max, mm"), ("floating_mm", "floating, mm")),
+    ),
+    (
+        "slide_mm",
+        "contact slide (mm/frame)",
+        (("foot_skating_mm", "foot skating, mm/frame"),),
+    ),
+    (
+        "self_penetration_mm",
+        "self-penetration (mm)",
+        (("self_penetration_max_mm", "self-penetration max, mm"),),
+    ),
+    (
+        "joint_limit_deg",
+        "joint-limit excess (deg)",
+        (("joint_limit_max_deg", "joint-limit excess max, deg"),),
+    ),
+    ("track_error_mm", "track error (mm)", (("track_error_mm", "track error, mm"),)),
+    ("jitter_mm", "jitter (mm)", (("jitter_mm", "jitter, mm"),)),
+    (
+        "residual_force_ratio",
+        "residual force / weight",
+        (("residual_force_ratio_mean", "residual force, mean of weight"),),
+    ),
+)
+
+
+def comparison_series(report: Report) -> dict[str, NDArray[np.float64]]:
+    """(T,) per-frame series of ``report`` that compare across motions of one body, each
+    present only when its family ran:
+
+    - ``lowest_mm``: the lowest geometry's height above the floor, mm (negative below:
+      its minimum is minus ``penetration_max_mm`` when something is in the floor);
+    - ``slide_mm``: the largest horizontal slide of a contact body that is in contact,
+      mm/frame (NaN where none is; its maximum is ``foot_skating_max_mm``);
+    - ``self_penetration_mm``: the deepest self-penetration, mm;
+    - ``joint_limit_deg``: the largest joint-limit excess, degrees;
+    - ``track_error_mm``: the mean track error over the observed tracks, mm;
+    - ``jitter_mm``: the local jitter amplitude, mm;
+    - ``residual_force_ratio``: the force no contact can supply, over body weight.
+    """
+    out: dict[str, NDArray[np.float64]] = {}
+    fam = report.families
+
+    def get(family: str, key: str) -> NDArray[np.float64] | None:
+        f = fam.get(family)
+        if f is None or key not in f.series:
+            return None
+        a = np.asarray(f.series[key], dtype=np.float64)
+        return a if a.shape[:1] == (report.frames,) else None
+
+    low = get("ground", "lowest_height")
+    if low is not None:
+        out["lowest_mm"] = 1000.0 * low
+    speed, contact = get("contact", "slide_speed"), get("contact", "in_contact")
+    if speed is not None and contact is not None and speed.ndim == 2 and speed.shape[1]:
+        slide = np.where(contact > 0.5, speed / report.fps * 1000.0, -np.inf).max(axis=1)
+        out["slide_mm"] = np.where(np.isfinite(slide), slide, np.nan)
+    for key, family, name, k in (
+        ("self_penetration_mm", "self_penetration", "depth", 1000.0),
+        ("joint_limit_deg", "joint_limits", "max_excess_deg", 1.0),
+        ("track_error_mm", "track_fidelity", "track_error_mm", 1.0),
+        ("jitter_mm", "smoothness", "jitter_local_mm", 1.0),
+        ("residual_force_ratio", "dynamics", "residual_force_ratio", 1.0),
+    ):
+        a = get(family, name)
+        if a is not None and a.ndim == 1:
+            out[key] = k * a
+    return out
+
+
+def plot_comparison(
+    reports: Mapping[str, Report],
+    path: str | os.PathLike[str],
+    *,
+    title: str | None = None,
+) -> Path:
+    """Plot the per-frame series of several reports on one motion's frames, one line
+    per report (``reports``: label -> report, e.g. ``{"input": before, "refined":
+    after}``), a panel per series of :func:`comparison_series` that any report has
+    and that is not zero in all of them (those are listed in a line at the bottom);
+    each panel's title quotes the summary metrics in the reports' order. Written
+    atomically (matplotlib, Agg); the format follows the suffix. Returns ``path``.
+
+    Raises :class:`~act_phys.errors.InputError` for no reports, reports of different
+    frame counts or frame rates, or nothing to plot.
+    """
+    items = list(reports.items())
+    if not items:
+        raise InputError("plot_comparison needs at least one report")
+    T, fps = items[0][1].frames, items[0][1].fps
+    for label, r in items[1:]:
+        if r.frames != T or not math.isclose(r.fps, fps):
+            raise InputError(
+                f"report {label!r} has {r.frames} frames at {r.fps:g} fps, "
+                f"report {items[0][0]!r} {T} at {fps:g}: not the same motion's frames"
+            )
+    series = [(label, comparison_series(r), r.summary) for label, r in items]
+
+    def quote(quoted: tuple[tuple[str, str], ...]) -> str:
+        return "; ".join(
+            f"{name} " + " → ".join(_fmt_metric(summ.get(k)) for _, _, summ in series)
+            for k, name in quoted
+        )
+
+    present = [p for p in COMPARISON_PANELS if any(p[0] in s for _, s, _ in series)]
+    if not present:
+        raise InputError("nothing to plot: the reports have no per-frame series")
+    # A series that is zero in every report (no self-penetration before or after) gets
+    # no panel, only a line at the bottom; the floor height always gets one.
+    panels, zero = [], []
+    for p in present:
+        vals = [np.nan_to_num(s[p[0]]) for _, s, _ in series if p[0] in s]
+        if p[0] != "lowest_mm" and all(np.all(np.abs(v) <= 1e-12) for v in vals):
+            zero.append(p)
+        else:
+            panels.append(p)
+
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    t = np.arange(T) / fps
+    height = 1.75 * len(panels) + 0.4 + (0.3 if zero else 0.0)
+    fig, axes = plt.subplots(len(panels), 1, figsize=(9, height), sharex=True)
+    axes = np.atleast_1d(axes)
+    for ax, (key, ylabel, quoted) in zip(axes, panels, strict=True):
+        for label, s, _ in series:
+            if key in s:
+                ax.plot(t, s[key], lw=0.9, label=label)
+        if key == "lowest_mm":
+            ax.axhline(0.0, color="k", lw=0.6)
+        ax.set_title(quote(quoted), fontsize=8, loc="left")
+        ax.set_ylabel(ylabel, fontsize=8)
+        ax.ticklabel_format(axis="y", useOffset=False)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="upper right")
+    axes[-1].set_xlabel("time (s)")
+    if zero:
+        text = "zero in every frame: " + "; ".join(quote(p[2]) for p in zero)
+        fig.text(0.01, 0.005, text, fontsize=8, va="bottom")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout(rect=(0.0, 0.03 if zero else 0.0, 1.0, 1.0))
+    out = Path(path)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def _fmt_metric(v: Any) -> str:
+    if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
+        return f"{v:.2f}" if abs(v) < 1000 else f"{v:.0f}"
+    return "n/a"
 
 
 def _fmt(v: Any) -> str:

@@ -59,6 +59,7 @@ def test_demo_refine_repairs_the_injected_artifacts(demo):
     r = summary["refine"]
     assert (out / "cmu_01_01_refine_in.bvh").is_file()
     assert (out / "cmu_01_01_refine_out.bvh").is_file()
+    assert (out / "cmu_01_01_refine_plot.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # 4 cm of injected penetration: down by at least 95 %; injected jitter smoothed.
     assert r["after"]["penetration_max_mm"] <= 0.05 * r["before"]["penetration_max_mm"]
     assert r["after"]["jitter_mm"] < 0.5 * r["before"]["jitter_mm"]

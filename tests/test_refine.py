@@ -459,6 +459,15 @@ def test_cli_refines_a_qpos_file_and_never_overwrites(tmp_path):
     assert doc["options"]["closeness_rel"] == 0.01
     assert doc["options"]["smooth_closeness_rel"] == 0.05
     assert doc["report_after"]["penetration_max_mm"] < 0.1
+    # --plot: the before/after series as a PNG; a plot path that is the input, or not
+    # an image, is refused before anything is written.
+    png = tmp_path / "cmp.png"
+    assert main([*args, "--plot", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert main([*args[:-1], "--plot", str(src)]) == 2
+    assert src.read_bytes() == before
+    assert main([*args, "--plot", str(tmp_path / "cmp.txt")]) == 2
+    assert not (tmp_path / "cmp.txt").exists()
 
 
 def test_rejudged_restores_the_weight_of_tracks_that_agree_once_the_limb_is_back():

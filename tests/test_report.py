@@ -10,7 +10,14 @@ from _checks_models import biped
 
 import act_phys
 from act_phys.errors import FormatError, InputError
-from act_phys.report import REPORT_JSON_SCHEMA, SUMMARY_KEYS, Report, parse_gate
+from act_phys.report import (
+    REPORT_JSON_SCHEMA,
+    SUMMARY_KEYS,
+    Report,
+    comparison_series,
+    parse_gate,
+    plot_comparison,
+)
 
 
 @pytest.fixture(scope="module")
@@ -98,6 +105,46 @@ def test_table_reads(report):
 def test_plot_writes_png(report, tmp_path):
     out = report.plot(tmp_path / "r.png")
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_comparison_series_agree_with_the_summary(report):
+    s = comparison_series(report)
+    # 2 cm into the floor from frame 15: the lowest point is minus the penetration.
+    assert -np.min(s["lowest_mm"]) == pytest.approx(report["penetration_max_mm"], abs=1e-9)
+    assert np.all(s["lowest_mm"][15:] < -19.0) and np.all(s["lowest_mm"][:15] > -1.0)
+    # Feet sliding 10 mm per frame: the worst in-contact slide's largest value is the
+    # family's own maximum, and it is NaN only where no foot touches.
+    assert np.nanmax(s["slide_mm"]) == pytest.approx(report["foot_skating_max_mm"], rel=1e-12)
+    contact = np.asarray(report.families["contact"].series["in_contact"]).any(axis=1)
+    assert np.array_equal(np.isnan(s["slide_mm"]), ~contact)
+    assert np.max(s["self_penetration_mm"]) == pytest.approx(
+        report["self_penetration_max_mm"], abs=1e-9
+    )
+    for v in s.values():
+        assert v.shape == (report.frames,)
+
+
+def test_comparison_series_survive_the_json_round_trip(report):
+    a = comparison_series(report)
+    b = comparison_series(Report.from_json(report.to_json()))
+    assert a.keys() == b.keys()
+    for k in a:
+        np.testing.assert_allclose(a[k], b[k], rtol=1e-12, atol=1e-12, equal_nan=True)
+
+
+def test_plot_comparison_writes_png_atomically_and_refuses_mismatches(report, tmp_path):
+    m = biped()
+    q = np.tile(m.qpos0, (30, 1))
+    fixed = act_phys.check(m, q, 30.0)
+    out = plot_comparison({"input": report, "fixed": fixed}, tmp_path / "c.png", title="t")
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.png"]  # no temporary left
+    short = act_phys.check(m, q[:20], 30.0)
+    with pytest.raises(InputError, match="'short' has 20 frames"):
+        plot_comparison({"input": report, "short": short}, tmp_path / "d.png")
+    with pytest.raises(InputError, match="at least one report"):
+        plot_comparison({}, tmp_path / "e.png")
+    assert not (tmp_path / "d.png").exists() and not (tmp_path / "e.png").exists()
 
 
 def test_from_json_rejects_garbage(tmp_path):

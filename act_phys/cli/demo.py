@@ -248,6 +248,7 @@ def _demo_refine(out: Path, step: _Steps) -> dict[str, Any]:
     import act_phys
     import mjcf
     from act_phys.corrupt import inject
+    from act_phys.report import plot_comparison
     from retarget.refine import RefineOptions, refine
 
     motion = act_phys.load(data_dir() / "cmu_01_01.bvh")[1:721:4].resample(30.0)
@@ -270,13 +271,21 @@ def _demo_refine(out: Path, step: _Steps) -> dict[str, Any]:
         )
         act_phys.save(jm.to_motion(res.qpos, motion.fps, name="refined"), out / f"{key}_out.bvh")
         res.report_after.to_json(out / f"{key}_report.json")
+        plot_comparison(
+            {"corrupted": res.report_before, "refined": res.report_after},
+            out / f"{key}_plot.png",
+            title="refine: the checks' per-frame series before and after",
+        )
         before, after = res.report_before.summary, res.report_after.summary
         print(f"   {'metric':<26} {'corrupted':>10} {'refined':>10}")
         for k in _REFINE_METRICS:
             b, a = before.get(k), after.get(k)
             print(f"   {k:<26} {_num(b):>10} {_num(a):>10}")
         secs = res.solver.get("seconds", {})
-        print(f"   solver {res.solver.get('status')}; -> {key}_out.bvh, {key}_report.json")
+        print(
+            f"   solver {res.solver.get('status')}; "
+            f"-> {key}_out.bvh, {key}_report.json, {key}_plot.png"
+        )
     return {
         "before": {k: before.get(k) for k in _REFINE_METRICS},
         "after": {k: after.get(k) for k in _REFINE_METRICS},

@@ -13,9 +13,10 @@ Output
     ``-o OUT``: the refined motion, ``.bvh`` or ``.npz`` (an act-phys motion) for a motion
     input, ``.npz`` with ``qpos`` and ``fps`` for a qpos input; ``--json REPORT.json``:
     the objective terms, constraint violations, solver statistics and the checks'
-    summaries before and after. Files are written atomically; the input is never
-    overwritten. A table of the main metrics before and after goes to stdout, a
-    progress bar over the windows to stderr.
+    summaries before and after; ``--plot OUT.png``: the checks' per-frame series before
+    and after (:func:`act_phys.report.plot_comparison`). Files are written atomically;
+    the input is never overwritten. A table of the main metrics before and after goes
+    to stdout, a progress bar over the windows to stderr.
 """
 
 from __future__ import annotations
@@ -62,6 +63,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tracks", type=Path, help="tracks + skin prior NPZ")
     p.add_argument("-o", "--output", type=Path, required=True, help="OUT.bvh or OUT.npz")
     p.add_argument("--json", type=Path, metavar="REPORT.json", help="write the report")
+    p.add_argument(
+        "--plot",
+        type=Path,
+        metavar="OUT.png",
+        help="plot the checks' per-frame series before and after",
+    )
     p.add_argument("--window", type=int, default=64, help="window length, frames (0: one piece)")
     p.add_argument("--overlap", type=int, default=16, help="window overlap, frames")
     p.add_argument(
@@ -144,6 +151,11 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"the output {out} is the input; act-phys never overwrites it")
     if args.json is not None and (_same(args.json, args.path) or _same(args.json, out)):
         raise InputError("the report must be a file of its own (not the input or the output)")
+    if args.plot is not None:
+        if any(_same(args.plot, x) for x in (args.path, out, args.json) if x is not None):
+            raise InputError("the plot must be a file of its own (not the input or an output)")
+        if args.plot.suffix.lower() not in (".png", ".pdf", ".svg"):
+            raise InputError(f"--plot must end in .png, .pdf or .svg, got {args.plot}")
     if out.suffix.lower() not in (".bvh", ".npz"):
         raise InputError(f"-o must end in .bvh or .npz, got {out}")
     if args.window < 0 or (args.window and args.window < 8):
@@ -220,6 +232,17 @@ def run(args: argparse.Namespace) -> int:
             with open(tmp, "w") as f:
                 json.dump(doc, f, indent=2, default=_jsonable)
         print(f"wrote {args.json}")
+    if args.plot is not None:
+        from act_phys.report import plot_comparison
+
+        # The options above keep reports on, so both exist.
+        assert result.report_before is not None and result.report_after is not None
+        plot_comparison(
+            {"input": result.report_before, "refined": result.report_after},
+            args.plot,
+            title=f"act-phys refine {args.path.name}",
+        )
+        print(f"wrote {args.plot}")
     return 0
 
 
