@@ -164,6 +164,14 @@ class ContactOptions:
         already lifting off (a fox ankle 12 mm up at 24 mm/frame before its paw's
         stance; horse hooves at 25–68 mm/frame). A phase alone in its chain is always
         planted (it may be the dragged foot). None plants every phase
+    arrival_factor : the leading frames of a chain's first phase, and the trailing
+        frames of its last, whose point steps more than this many times both a still
+        step and the phase's median step are not planted: the point is still arriving
+        or already leaving (a horse hoof low enough to count as in contact for two frames
+        before it lands, at 280–300 mm/frame). A phase left shorter than ``min_frames`` is
+        not planted. None plants every frame of a phase. 5 rather than 3: at 3 the
+        fox's jittered paws lost their ends too, and that refinement took 2.5× as long
+        (60 s, its windows at the iteration limit) for the same quality
     """
 
     height_rel: float = 0.03
@@ -173,6 +181,7 @@ class ContactOptions:
     min_frames: int = 3
     fill_gaps: int = 1
     landing_factor: float | None = 3.0
+    arrival_factor: float | None = 5.0
 
 
 def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
@@ -462,6 +471,10 @@ class ContactSchedule:
                 for chain in _handover_chains(segs):
                     if opt.landing_factor is not None:
                         chain = _without_landing(chain, opt.landing_factor, still_step)
+                    if opt.arrival_factor is not None:
+                        chain = _without_arrival(
+                            chain, opt.arrival_factor, still_step, opt.min_frames
+                        )
                     for (b, _, loc, a, e, _), anc in zip(
                         chain, _chain_anchors(chain, ctx.xpos, R, still_step), strict=True
                     ):
@@ -548,6 +561,41 @@ def _without_landing(chain: list[_Phase], factor: float, still_step: float) -> l
         else:
             break
     return chain[lo:hi]
+
+
+def _without_arrival(
+    chain: list[_Phase], factor: float, still_step: float, min_frames: int
+) -> list[_Phase]:
+    """``chain`` (as :func:`_handover_chains`) with its first phase's leading frames,
+    and its last phase's trailing frames, dropped while their horizontal step (into the
+    next frame, from the previous one) exceeds ``factor`` times both ``still_step``
+    (m/frame) and the phase's median step (``ContactOptions.arrival_factor``). Frames
+    inside the chain are kept (a hand-over from heel to toe); a trimmed phase shorter
+    than ``min_frames`` is dropped."""
+    if not chain:
+        return chain
+    out = list(chain)
+
+    def limit(ph: _Phase) -> tuple[Array, float]:
+        d = np.linalg.norm(np.diff(ph.path[:, :2], axis=0), axis=1)
+        return d, factor * max(still_step, float(np.median(d)) if len(d) else 0.0)
+
+    d, lim = limit(out[0])
+    i = 0
+    while i < len(d) and d[i] > lim:
+        i += 1
+    if i:
+        ph = out[0]
+        out[0] = ph._replace(start=ph.start + i, path=ph.path[i:])
+    d, lim = limit(out[-1])
+    j = len(d)
+    while j > 0 and d[j - 1] > lim:
+        j -= 1
+    if j < len(d):
+        ph = out[-1]
+        cut = len(d) - j
+        out[-1] = ph._replace(stop=ph.stop - cut, path=ph.path[: len(ph.path) - cut])
+    return [ph for ph in out if ph.stop - ph.start >= min_frames]
 
 
 def chain_shift(paths: list[Array], anchors: list[Array], step: float) -> Array:

@@ -52,7 +52,11 @@ model's ``act_phys_scale``, about a leg length):
   one: 0.76 mm/frame of skating left, against 0.08 with one shift per chain); a
   chain is planted where it stands (:func:`retarget.constraints.chain_shift`), and
   the phases at its ends that still land or already lift off are not planted
-  (``ContactOptions.landing_factor``: a horse hoof was moved 31–55 mm in them);
+  (``ContactOptions.landing_factor``: a horse hoof was moved 31–55 mm in them), nor
+  the frames at a chain's ends in which the point is still arriving or already
+  leaving (``ContactOptions.arrival_factor``: a hoof within the contact height for two
+  frames before it lands, at 280–300 mm/frame, made the slide test let its whole
+  stance go);
 - constraint tolerance unit 1e-3 s (1 mm) and 1e-3 rad; self-collision pairs detected
   within max(0.01 s, 5 mm) and held 0.5 mm apart;
 - windows of 64 frames overlapping by 16 (:mod:`retarget.windows`), two chains of them

@@ -139,6 +139,39 @@ def test_a_fast_landing_is_not_planted_and_the_stance_after_it_stays_where_it_st
     assert np.abs(after[:, :2] - toe[:, :2]).max() < 3e-3
 
 
+def test_a_foot_still_arriving_or_already_leaving_is_not_planted_in_those_frames():
+    # The standing biped glides in at 60 mm/frame for two frames (its feet within the
+    # contact height: a hoof comes down sliding), stands still, and glides out again.
+    # Only the still frames are planted; the glide keeps its pace after refine.
+    m = biped()
+    T = 24
+    q = standing(T)
+    t = np.arange(T)
+    q[:, 0] += np.where(t < 2, -0.06 * (2 - t), np.where(t > 21, 0.06 * (t - 21), 0.0))
+    s = ContactSchedule.detect(m, q, FPS)
+    assert sorted((s.names[b], a, e) for b, a, e in s.phases()) == [
+        ("foot_l", 2, 22),
+        ("foot_r", 2, 22),
+    ]
+    res = refine(m, q, FPS, options=QUIET)
+    assert np.abs(np.diff(res.qpos[:3, 0]) - 0.06).max() < 5e-3
+    assert np.abs(np.diff(res.qpos[21:, 0]) - 0.06).max() < 5e-3
+    c = check(m, res.qpos, FPS).families["contact"]
+    # (The checks' speed is a central difference: frames 2 and 21 see half the glide.)
+    slide_mm = c.series["slide_speed"][3:21] / FPS * 1000.0
+    assert slide_mm.max() < 1.0
+    # Every frame planted without the option: the feet are held while the body
+    # glides, and refine has to stop the glide.
+    keep = ContactOptions(arrival_factor=None)
+    s = ContactSchedule.detect(m, q, FPS, options=keep)
+    assert sorted((s.names[b], a, e) for b, a, e in s.phases()) == [
+        ("foot_l", 0, 24),
+        ("foot_r", 0, 24),
+    ]
+    held = refine(m, q, FPS, options=replace(QUIET, contact=keep))
+    assert np.abs(np.diff(held.qpos[:3, 0])).max() < 0.03
+
+
 def test_a_held_phase_after_one_let_go_is_planted_at_its_own_position():
     # The heel-to-toe chain of the dragged rolling foot, planted about its middle. With
     # the heel let go (its tracks slide), the heel's place in the chain says nothing,
