@@ -475,6 +475,8 @@ class ContactSchedule:
                         chain = _without_arrival(
                             chain, opt.arrival_factor, still_step, opt.min_frames
                         )
+                    if not chain:  # every phase of it too short once trimmed
+                        continue
                     for (b, _, loc, a, e, _), anc in zip(
                         chain, _chain_anchors(chain, ctx.xpos, R, still_step), strict=True
                     ):
