@@ -183,6 +183,28 @@ class ContactOptions:
     landing_factor: float | None = 3.0
     arrival_factor: float | None = 5.0
 
+    def __post_init__(self) -> None:
+        def number(name: str, low: float, strict: bool, optional: bool = False) -> None:
+            v = getattr(self, name)
+            if v is None and optional:
+                return
+            ok = isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
+            if not ok or (v <= low if strict else v < low):
+                rel = ">" if strict else ">="
+                none = " or None" if optional else ""
+                raise InputError(f"ContactOptions.{name} must be {rel} {low:g}{none}, got {v!r}")
+
+        number("height_rel", 0.0, True)
+        number("float_rel", 0.0, False)
+        number("still_rel", 0.0, True)
+        number("snap_rel", 0.0, False)
+        number("landing_factor", 0.0, True, optional=True)
+        number("arrival_factor", 0.0, True, optional=True)
+        for name, low in (("min_frames", 1), ("fill_gaps", 0)):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < low:
+                raise InputError(f"ContactOptions.{name} must be an int >= {low}, got {v!r}")
+
 
 def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
     m = np.concatenate(([False], mask, [False])).astype(np.int8)

@@ -439,6 +439,18 @@ def test_refine_reports_and_errors():
         refine(m, q, FPS, tracks=Tracks(np.zeros((12, 2, 3))))
     with pytest.raises(InputError, match="anchors"):
         RefineOptions(anchors="mid")
+    # Contact options are checked where they are made, each by name.
+    for bad, match in (
+        ({"height_rel": 0.0}, "height_rel must be > 0"),
+        ({"snap_rel": -0.01}, "snap_rel must be >= 0"),
+        ({"arrival_factor": -1.0}, "arrival_factor must be > 0 or None"),
+        ({"landing_factor": float("nan")}, "landing_factor"),
+        ({"min_frames": 0}, "min_frames must be an int >= 1"),
+        ({"fill_gaps": 1.5}, "fill_gaps must be an int"),
+    ):
+        with pytest.raises(InputError, match=match):
+            ContactOptions(**bad)
+    assert ContactOptions(arrival_factor=None, landing_factor=None).arrival_factor is None
 
 
 def test_cli_refines_a_qpos_file_and_never_overwrites(tmp_path):
