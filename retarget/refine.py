@@ -59,6 +59,11 @@ model's ``act_phys_scale``, about a leg length):
   stance go);
 - constraint tolerance unit 1e-3 s (1 mm) and 1e-3 rad; self-collision pairs detected
   within max(0.01 s, 5 mm) and held 0.5 mm apart;
+- the solve starts from the input with its root raised, per frame, by how far the
+  body is sunk into the floor (the median depth of its limb ends in contact,
+  :func:`lifted`, ``lift_start``): from the input itself the first linearisation met
+  the floor rows partly by bending short-levered ankles, which the closeness took
+  iterations to undo (the speed case: 54 → 42 Gauss–Newton iterations);
 - windows of 64 frames overlapping by 16 (:mod:`retarget.windows`), two chains of them
   solved at once on two cores;
 - an input whose bodies already interpenetrate is first refined without the
@@ -136,6 +141,7 @@ __all__ = [
     "anchors_from_tracks",
     "build_problem",
     "data_weight",
+    "lifted",
     "refine",
     "rejudged",
     "slides_from_tracks",
@@ -203,6 +209,9 @@ class RefineOptions:
         (None) those keep the input's values and are left out of the optimisation (the
         linear algebra is cubic in the free dofs), while any other slide joint (a
         robot's prismatic joint) is optimised. True/False: all slides or none.
+        ``lift_start``: without ``init``, the solve starts from the input with its root
+        raised, per frame, by how far the body is sunk into the floor (:func:`lifted`);
+        the closeness is still to the input.
         ``window``/``overlap`` (frames; window None: one piece), ``solver``
         (:class:`SolverOptions`), ``workers`` (chains of windows solved at once in
         threads; None: one per core, at most 2), ``reports`` (run the checks before
@@ -235,6 +244,7 @@ class RefineOptions:
     slide_travel_rel: float | None = 0.02
     redetect_depth_rel: float | None = 0.1
     optimize_slides: bool | None = None
+    lift_start: bool = True
     window: int | None = 64
     overlap: int = 16
     workers: int | None = None
@@ -616,6 +626,63 @@ def rejudged(problem: Problem, qpos: Array) -> Problem:
     return replace(problem, terms=tuple(terms))
 
 
+def lifted(
+    model: mujoco.MjModel,
+    qpos: Array,
+    geometry: GeometryPoints,
+    floor: float,
+    contacts: ContactSchedule | None = None,
+) -> Array:
+    """(T, nq) ``qpos`` with its free root raised, per frame, by how far the body is
+    sunk below ``floor`` (m); ``qpos`` itself when the model has no single free joint
+    at the world, or nothing is sunk by more than a micrometre.
+
+    How far the body is sunk: with ``contacts``, the median over the limb ends in
+    contact at that frame (the groups of :attr:`ContactSchedule.in_contact`) of their
+    depths below the floor, 0 where none is in contact: one limb poked into the floor
+    among others that stand lifts nothing (they would float), a foot landing or lifting
+    off does not hold back a body sunk on its other feet. Without, the depth of the
+    lowest geometry point.
+
+    :func:`refine` starts the solve here: a body sunk into the floor is most cheaply
+    lifted whole, and from the input itself the first linearisation of the floor rows
+    met them partly by bending short-levered ankles and toes, which the closeness then
+    took iterations to undo."""
+    free = [
+        int(j)
+        for j in np.flatnonzero(model.jnt_type == mujoco.mjtJoint.mjJNT_FREE)
+        if int(model.body_parentid[int(model.jnt_bodyid[j])]) == 0
+    ]
+    if len(free) != 1 or not len(geometry):
+        return qpos
+    low = geometry.lowest(_frames_at(model, qpos))  # (T, G)
+    if contacts is not None and len(contacts.bodies):
+        group = np.asarray(contacts.group)
+        depths = []
+        for k in np.unique(group):
+            members = np.flatnonzero(group == k)
+            cols = np.isin(geometry.body, contacts.bodies[members])
+            if cols.any():
+                d = floor - low[:, cols].min(axis=1)
+                depths.append(np.where(contacts.in_contact[:, members].any(axis=1), d, np.nan))
+        if not depths:
+            return qpos
+        D = np.stack(depths, axis=1)  # (T, groups), NaN where not in contact
+        have = np.isfinite(D).any(axis=1)
+        depth = np.zeros(qpos.shape[0])
+        depth[have] = np.nanmedian(D[have], axis=1)
+    else:
+        depth = floor - low.min(axis=1)
+    # Depths of a micrometre or less are feet on the floor to rounding: lifting by them
+    # would only move the solver's path.
+    depth = np.where(depth > 1e-6, depth, 0.0)
+    if not np.any(depth > 0):
+        return qpos
+    out = qpos.copy()
+    out[:, int(model.jnt_qposadr[free[0]]) + 2] += depth
+    return out
+
+
 def _frames_at(model: mujoco.MjModel, qpos: ArrayLike, jac: bool = False) -> Frames:
     """Kinematics of ``qpos`` (T, nq) by a one-off single-threaded sweep."""
     sw = Sweep(model, threads=1)
@@ -989,6 +1056,8 @@ def refine(
         anchors = "tracks" if tracks is not None else "input"
     passes = []
     start = q0
+    if init is None and opt.lift_start and opt.floor_constraint and len(geometry):
+        start = lifted(model, q0, geometry, float(info["floor"]), schedule)
     if anchors == "tracks" and schedule is not None and len(schedule.bodies) and tracks is not None:
         # The input's own foot position may be the artifact (a dragged foot): move each
         # planted point by what its limb's tracks say.

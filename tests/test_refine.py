@@ -38,6 +38,63 @@ def test_foot_pushed_into_the_floor_comes_out():
     assert res.violation_after["contact"] < 1e-4
 
 
+def test_lifted_raises_a_sunk_body_by_its_depth_and_leaves_the_rest():
+    from retarget.refine import lifted
+
+    m = biped()
+    q = standing(24)
+    sunk = q.copy()
+    depth = 0.03 * np.sin(np.linspace(0.0, np.pi, 12))  # 0 → 3 cm → 0 over frames 6–17
+    sunk[6:18, 2] -= depth
+    g = GeometryPoints.from_model(m)
+    s = ContactSchedule.detect(m, sunk, FPS)
+    for contacts in (None, s):
+        out = lifted(m, sunk, g, 0.0, contacts)
+        # The standing biped's feet are exactly on the floor (to rounding): lifting by
+        # the depth gives the standing pose back, and only the root height moves.
+        np.testing.assert_allclose(out, q, rtol=0, atol=1e-12)
+        assert np.array_equal(np.delete(out, 2, axis=1), np.delete(sunk, 2, axis=1))
+    above = q.copy()
+    above[:, 2] += 0.01
+    assert lifted(m, above, g, 0.0) is above  # nothing below the floor: the input itself
+    # The body rolled 0.1 rad: one foot 10 mm into the floor, the other about as far
+    # above it, both in contact. By the limb ends in contact (the median of their
+    # depths, their mean here) next to nothing is lifted, the other foot would float;
+    # by the lowest point, all of it.
+    tilted = q.copy()
+    tilted[:, 3:7] = [np.cos(0.05), 0.0, np.sin(0.05), 0.0]
+    tilted[:, 2] -= 0.87 * (1.0 - np.cos(0.1))
+    low = g.lowest(Sweep(m, threads=1)(tilted, jac=False))
+    s2 = ContactSchedule.detect(m, tilted, FPS)
+    assert s2.in_contact.all() and -low.min() > 0.009
+    by_contacts = lifted(m, tilted, g, 0.0, s2)[:, 2] - tilted[:, 2]
+    d = np.stack([-low[:, np.isin(g.body, [b])].min(axis=1) for b in s2.bodies], axis=1)
+    np.testing.assert_allclose(by_contacts, np.maximum(d.mean(axis=1), 0.0), atol=1e-12)
+    assert by_contacts.max() < 5e-4
+    np.testing.assert_allclose(
+        lifted(m, tilted, g, 0.0)[:, 2] - tilted[:, 2], -low.min(axis=1), atol=1e-12
+    )
+    # No free root (two capsules on world joints): nothing to lift.
+    m2 = two_capsules()
+    q2 = np.tile(m2.qpos0, (5, 1)) - 1.0
+    assert lifted(m2, q2, GeometryPoints.from_model(m2), 10.0) is q2
+
+
+def test_refine_from_the_lifted_start_ends_where_the_input_start_does():
+    # The start is only where the solve begins: both reach the same constrained
+    # minimum of the same objective (the closeness is to the input either way).
+    m = biped()
+    q = standing(24)
+    q[6:18, 2] -= 0.03
+    a = refine(m, q, FPS, options=QUIET)
+    b = refine(m, q, FPS, options=replace(QUIET, lift_start=False))
+    assert _lowest(m, a.qpos) >= -1e-4 and _lowest(m, b.qpos) >= -1e-4
+    assert np.abs(a.qpos - b.qpos).max() < 1e-3
+    total = [sum(r.objective_after.values()) for r in (a, b)]
+    assert total[0] == pytest.approx(total[1], rel=1e-3)
+    assert a.solver["iterations"] <= b.solver["iterations"]
+
+
 def test_sliding_contact_is_planted():
     m = biped()
     T = 24
