@@ -83,10 +83,12 @@ smoothness stays relative to the default closeness (``smooth_closeness_rel``): a
 pass relative to the stiff one over-smoothed (fox clean jerk 309 → 217 rad/s³, the
 ground truth's 317; fox ``float`` MPJPE 3.8 → 8.6 mm). On the benchmark it lowers the
 MPJPE to the ground truth on every row (clean: fox 2.75 → 1.84 mm, horse 2.88 → 2.21,
-bird 5.19 → 3.57, CMU 1.23 → 0.91; fox ``selfpen`` 10.09 → 7.38), but on the speed
-case (the 1000-frame fox, sunk into the floor) it needs 1.6× the Gauss–Newton
-iterations (87 against 54; IRLS converges linearly towards a kink) and runs at 52
-frames/s against 81, under the issue's 60. Not the default for that reason. A threshold of 0.75σ
+bird 5.19 → 3.57, CMU 1.23 → 0.91; fox ``selfpen`` 10.09 → 7.38; measured before the
+lifted start), and on the speed case (the 1000-frame fox, sunk into the floor) it
+needs 1.5× the Gauss–Newton iterations (63 against 42; IRLS converges linearly
+towards a kink): 76 frames/s against 102 (52 against 81 before the lifted start, under
+the issue's 60). Not the default: its whole benchmark has not been run with the lifted
+start. A threshold of 0.75σ
 held the fox's limb in its body (``selfpen`` 22 mm); 0.005 s at 0.125σ broke the CMU
 ``selfpen`` track goal.
 """
@@ -297,7 +299,7 @@ class RefineOptions:
     @classmethod
     def sparse(cls, **overrides: Any) -> RefineOptions:
         """Options with the nearly-L1 closeness (module docstring): closer to the
-        input where its tracks agree with it; 1.6× the iterations on the benchmark's
+        input where its tracks agree with it; 1.5× the iterations on the benchmark's
         speed case.
         ``overrides`` set any other field."""
         base: dict[str, Any] = {

@@ -91,7 +91,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--sparse",
         action="store_true",
         help="nearly-L1 closeness (RefineOptions.sparse): closer to the input where the "
-        "tracks agree with it; 1.55x the solve time on the benchmark's 1000-frame fox",
+        "tracks agree with it; 1.34x the solve time on the benchmark's 1000-frame fox",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
