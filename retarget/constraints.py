@@ -564,9 +564,14 @@ def _handover_chains(phases: list[_Phase]) -> list[list[_Phase]]:
     return out
 
 
+def _steps(x: Array) -> Array:
+    """(n − 1,) horizontal steps (m/frame) of a path (n, ≥2)."""
+    return np.linalg.norm(np.diff(x[:, :2], axis=0), axis=1)
+
+
 def _mean_step(x: Array) -> float:
     """Mean horizontal step (m/frame) of a path (n, ≥2); 0 for a single frame."""
-    d = np.linalg.norm(np.diff(x[:, :2], axis=0), axis=1)
+    d = _steps(x)
     return float(d.mean()) if len(d) else 0.0
 
 
@@ -600,24 +605,24 @@ def _without_arrival(
         return chain
     out = list(chain)
 
-    def limit(ph: _Phase) -> tuple[Array, float]:
-        d = np.linalg.norm(np.diff(ph.path[:, :2], axis=0), axis=1)
-        return d, factor * max(still_step, float(np.median(d)) if len(d) else 0.0)
+    def fast(ph: _Phase, reverse: bool) -> int:
+        """How many steps at the phase's start (or end) exceed the limit."""
+        d = _steps(ph.path)
+        lim = factor * max(still_step, float(np.median(d)) if len(d) else 0.0)
+        n = 0
+        for x in d[::-1] if reverse else d:
+            if x <= lim:
+                break
+            n += 1
+        return n
 
-    d, lim = limit(out[0])
-    i = 0
-    while i < len(d) and d[i] > lim:
-        i += 1
+    i = fast(out[0], False)
     if i:
         ph = out[0]
         out[0] = ph._replace(start=ph.start + i, path=ph.path[i:])
-    d, lim = limit(out[-1])
-    j = len(d)
-    while j > 0 and d[j - 1] > lim:
-        j -= 1
-    if j < len(d):
+    cut = fast(out[-1], True)
+    if cut:
         ph = out[-1]
-        cut = len(d) - j
         out[-1] = ph._replace(stop=ph.stop - cut, path=ph.path[: len(ph.path) - cut])
     return [ph for ph in out if ph.stop - ph.start >= min_frames]
 
