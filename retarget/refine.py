@@ -26,19 +26,31 @@ model's ``act_phys_scale``, about a leg length):
   (:meth:`retarget.terms.PointTargets.consensus_residuals`: a snake's tail bent into
   the floor in the frames its tracks were seen kept none of them, and refine left it
   there, 24 mm off its tracks against 9.7 now);
-- closeness: 0.05 s position-equivalent per dof (a joint's rotation scale is that over
-  its lever, :func:`retarget.terms.dof_levers`, at most 0.05 rad so that small distal
-  bodies are not spun to satisfy a constraint), to the input projected onto the joint
-  ranges; weak next to the tracks (each body carries several at 0.01 s) but the only
-  pull where there are none; Huber at 2σ per joint, so that where the input is bent
-  far from what its tracks agree on (a limb through the body or past its limit) the
-  input's pull is bounded and the tracks win (on the CMU limit artifact, track error
-  1.51 → 1.02 × the ground truth's). :meth:`RefineOptions.sparse` is the alternative
-  for accuracy over speed (below);
+- closeness: nearly an L1 norm, the prior of a correction that is sparse: 0.01 s
+  position-equivalent per dof (a joint's rotation scale is that over its lever,
+  :func:`retarget.terms.dof_levers`, at most 0.01 rad so that small distal bodies are
+  not spun to satisfy a constraint), to the input projected onto the joint ranges,
+  with a Huber loss at 0.25σ. Within 0.25σ of the input (2.5 mm on a 1 m character) a
+  dof is as stiff as one track, so noise of a track's size moves it little; beyond,
+  the input pulls with a constant force, the one a least-squares closeness at 0.05 s
+  pulls with 0.0625 s (62 mm) away, so that tracks that agree on a large correction
+  win, and where the input is bent far from what its tracks agree on (a limb through
+  the body or past its limit) its pull is bounded. It is the only pull where there
+  are no tracks. Against that least-squares closeness (0.05 s, Huber at 2σ:
+  :meth:`RefineOptions.fast`) on the benchmark it has a lower MPJPE to the ground
+  truth on 38 of 40 rows (clean: fox 2.67 → 1.79 mm; bird ``selfpen`` 10.49 → 8.25;
+  higher on snake ``limit``, 2.86 → 5.28, and CMU ``selfpen``, 2.06 → 2.22), meets
+  one more goal (the snake's skating) and takes 0.78× the time over the rows; on the
+  speed case (the 1000-frame fox, sunk into the floor) it needs 1.5× the Gauss–Newton
+  iterations (63 against 42; IRLS converges linearly towards a kink), 76 frames/s
+  against 102. A threshold of 0.75σ held the fox's limb in its body (``selfpen``
+  22 mm); 0.005 s at 0.125σ broke the CMU ``selfpen`` track goal;
 - smoothness: a second-order low pass at 6 Hz of each dof relative to its data weight
-  (the diagonal of the tracks' and closeness' Gauss–Newton Hessian,
-  :func:`data_weight`): gait content is below 5 Hz, capture jitter and track noise
-  above; 4 Hz fought the contact phases' onsets in the benchmark. It penalises the
+  (the diagonal of the tracks' and a least-squares closeness' Gauss–Newton Hessian at
+  0.05 s, :func:`data_weight`, ``smooth_closeness_rel``; relative to the stiff sparse
+  closeness it over-smoothed: fox clean jerk 309 → 217 rad/s³, the ground truth's
+  317, fox ``float`` MPJPE 3.8 → 8.6 mm): gait content is below 5 Hz, capture jitter
+  and track noise above; 4 Hz fought the contact phases' onsets in the benchmark. It penalises the
   departure from the input's own accelerations low-passed at 6 Hz
   (:func:`retarget.terms.smoothness_target`), not the accelerations themselves: a
   quadratic low pass takes 7 % off a 3 Hz swing, and the benchmark's ground truths
@@ -63,7 +75,8 @@ model's ``act_phys_scale``, about a leg length):
   body is sunk into the floor (the median depth of its limb ends in contact,
   :func:`lifted`, ``lift_start``): from the input itself the first linearisation met
   the floor rows partly by bending short-levered ankles, which the closeness took
-  iterations to undo (the speed case: 54 → 42 Gauss–Newton iterations);
+  iterations to undo (the speed case with :meth:`RefineOptions.fast`: 54 → 42
+  Gauss–Newton iterations);
 - windows of 64 frames overlapping by 16 (:mod:`retarget.windows`), two chains of them
   solved at once on two cores;
 - an input whose bodies already interpenetrate is first refined without the
@@ -73,24 +86,7 @@ model's ``act_phys_scale``, about a leg length):
   bird's leg driven into its hips ended 40 mm from its four tracks, MPJPE 10.90 →
   10.65 mm).
 
-Accuracy over speed: :meth:`RefineOptions.sparse` makes the closeness nearly an L1
-norm, the prior of a correction that is sparse: 0.01 s (rotations at most 0.01 rad)
-with a Huber loss at 0.25σ. Within 0.25σ of the input (2.5 mm on a 1 m character) a
-dof is as stiff as one track, so noise of a track's size moves it little; beyond, the
-input pulls with a constant force, the one the default closeness pulls with 0.0625 s
-(62 mm) away, so that tracks that agree on a large correction still win. The
-smoothness stays relative to the default closeness (``smooth_closeness_rel``): a low
-pass relative to the stiff one over-smoothed (fox clean jerk 309 → 217 rad/s³, the
-ground truth's 317; fox ``float`` MPJPE 3.8 → 8.6 mm). On the benchmark it lowers the
-MPJPE to the ground truth on every row (clean: fox 2.75 → 1.84 mm, horse 2.88 → 2.21,
-bird 5.19 → 3.57, CMU 1.23 → 0.91; fox ``selfpen`` 10.09 → 7.38; measured before the
-lifted start), and on the speed case (the 1000-frame fox, sunk into the floor) it
-needs 1.5× the Gauss–Newton iterations (63 against 42; IRLS converges linearly
-towards a kink): 76 frames/s against 102 (52 against 81 before the lifted start, under
-the issue's 60). Not the default: its whole benchmark has not been run with the lifted
-start. A threshold of 0.75σ
-held the fox's limb in its body (``selfpen`` 22 mm); 0.005 s at 0.125σ broke the CMU
-``selfpen`` track goal.
+Speed over accuracy: :meth:`RefineOptions.fast` (the least-squares closeness above).
 """
 
 from __future__ import annotations
@@ -176,9 +172,9 @@ class RefineOptions:
         squares; bounds the input's pull so that many tracks that agree win over an
         input bent far from them), ``smooth_cutoff_hz`` (None: no
         smoothness), ``smooth_closeness_rel`` (None: the smoothness is relative to the
-        closeness itself; a scale: to a least-squares closeness at that scale, its
-        rotations capped at ``closeness_max_rad`` times it over ``closeness_rel``, as
-        :meth:`sparse` sets), ``smooth_relative`` (the smoothness term penalises second
+        closeness itself, as :meth:`fast` sets; a scale: to a least-squares closeness
+        at that scale, its rotations capped at ``closeness_max_rad`` times it over
+        ``closeness_rel``), ``smooth_relative`` (the smoothness term penalises second
         differences relative to the input's own low-passed at the cut-off,
         :func:`retarget.terms.smoothness_target`, so that what is smoothed is the
         correction and the input's jitter, not its motion; dropped where the input
@@ -225,11 +221,11 @@ class RefineOptions:
     track_huber: float | None = 2.0
     track_outlier: float | None = 3.0
     keypoint_sigma_rel: float = 0.01
-    closeness_rel: float = 0.05
-    closeness_max_rad: float = 0.05
-    closeness_huber: float | None = 2.0
+    closeness_rel: float = 0.01
+    closeness_max_rad: float = 0.01
+    closeness_huber: float | None = 0.25
     smooth_cutoff_hz: float | None = 6.0
-    smooth_closeness_rel: float | None = None
+    smooth_closeness_rel: float | None = 0.05
     smooth_relative: bool = True
     lever_min_rel: float = 0.05
     contacts: bool = True
@@ -297,16 +293,16 @@ class RefineOptions:
             )
 
     @classmethod
-    def sparse(cls, **overrides: Any) -> RefineOptions:
-        """Options with the nearly-L1 closeness (module docstring): closer to the
-        input where its tracks agree with it; 1.5× the iterations on the benchmark's
-        speed case.
-        ``overrides`` set any other field."""
+    def fast(cls, **overrides: Any) -> RefineOptions:
+        """Options with the least-squares-like closeness (module docstring): 0.05 s,
+        Huber at 2σ, the smoothness relative to it. 0.67× the Gauss–Newton iterations
+        of the default on the benchmark's speed case, at a higher MPJPE to the ground
+        truth on 38 of its 40 rows. ``overrides`` set any other field."""
         base: dict[str, Any] = {
-            "closeness_rel": 0.01,
-            "closeness_max_rad": 0.01,
-            "closeness_huber": 0.25,
-            "smooth_closeness_rel": 0.05,
+            "closeness_rel": 0.05,
+            "closeness_max_rad": 0.05,
+            "closeness_huber": 2.0,
+            "smooth_closeness_rel": None,
         }
         return cls(**{**base, **overrides})
 

@@ -825,7 +825,10 @@ def refine_robot(
     leg = float(problem.fit.leg_robot or 0.5)
     schedule = contact_schedule(problem, qpos_init)
     kp = Keypoints(problem.points, problem.targets, np.array(problem.weights))
-    ropt = RefineOptions(
+    # The least-squares closeness: the reference is the per-frame IK, whose small
+    # per-frame errors are no correction to keep sparse, and bench_retarget's numbers
+    # (jerk, how long each robot stands in simulation) were measured with it.
+    ropt = RefineOptions.fast(
         floor=0.0,
         scale=leg,
         smooth_cutoff_hz=opt.smoothness_hz,

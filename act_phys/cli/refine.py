@@ -88,10 +88,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-self-collision", action="store_true", help="skip self-collision")
     p.add_argument("--iterations", type=int, help="Gauss–Newton iterations per window")
     p.add_argument(
-        "--sparse",
+        "--fast",
         action="store_true",
-        help="nearly-L1 closeness (RefineOptions.sparse): closer to the input where the "
-        "tracks agree with it; 1.34x the solve time on the benchmark's 1000-frame fox",
+        help="least-squares closeness (RefineOptions.fast): 0.67x the Gauss-Newton "
+        "iterations on the benchmark's 1000-frame fox, further from the ground truth",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -176,7 +176,7 @@ def run(args: argparse.Namespace) -> int:
         if args.iterations is None
         else SolverOptions(max_iterations=args.iterations)
     )
-    make = RefineOptions.sparse if args.sparse else RefineOptions
+    make = RefineOptions.fast if args.fast else RefineOptions
     opt = make(
         floor=_floor(args.floor),
         contacts=not args.no_contacts,
