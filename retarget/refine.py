@@ -550,7 +550,7 @@ def build_problem(
             )
             keep = None
             if track_term is not None:
-                keep = input_agrees(model, q, track_term, AGREE_SIGMAS)
+                keep = input_agrees(model, q, fps, track_term)
             if ref is not q:
                 # A joint the projection moved was past its range: an artifact there.
                 moved = np.abs(Tangent(model).difference(q, ref)) > 1e-9
@@ -693,43 +693,82 @@ def _frames_at(model: mujoco.MjModel, qpos: ArrayLike, jac: bool = False) -> Fra
 #: How far (in the tracks' σ) the median track on a dof's subtree may be from the input
 #: for the input's accelerations to be kept as the smoothness target there.
 AGREE_SIGMAS = 2.0
+#: ... or this many times the tracks' median residual over the clip, if that is more:
+#: the noise actually in the tracks, when it is not small against σ.
+AGREE_NOISE = 2.0
+#: Length of the moving median over the frames of each subtree's median residual, s:
+#: a limb bent away stays bent over frames, a noisy track does not.
+AGREE_WINDOW_S = 1.0 / 6.0
 
 
 def input_agrees(
-    model: mujoco.MjModel, qpos: Array, tracks: PointTargets, sigmas: float
+    model: mujoco.MjModel,
+    qpos: Array,
+    fps: float,
+    tracks: PointTargets,
+    sigmas: float = AGREE_SIGMAS,
 ) -> NDArray[np.bool_]:
     """(T, nv) where the input agrees with its tracks: dof ``j`` at frame ``t`` is False
     when the median residual norm of the observed tracks whose dominant body lies in the
-    subtree of ``j``'s body exceeds ``sigmas`` σ (True where no track there is seen).
+    subtree of ``j``'s body, itself the median over :data:`AGREE_WINDOW_S` of frames
+    around ``t``, exceeds ``sigmas`` σ or :data:`AGREE_NOISE` times the median residual
+    norm of all observed tracks over the clip, whichever is more (True where no track
+    there is seen).
 
-    A median, so that one limb bent away (its tracks disagree) marks its own joints and
-    not its ancestors', whose subtrees hold mostly tracks that agree. The smoothness
-    target (:func:`retarget.terms.smoothness_target`) is dropped where this is False: on
-    the snake's joint-limit artifact, keeping the bent input's accelerations as a target
-    held the refined body 19 mm under the floor."""
+    A median over the subtree, so that one limb bent away (its tracks disagree) marks
+    its own joints and not its ancestors', whose subtrees hold mostly tracks that agree.
+    The smoothness target (:func:`retarget.terms.smoothness_target`) is dropped where
+    this is False: on the snake's joint-limit artifact, keeping the bent input's
+    accelerations as a target held the refined body 19 mm under the floor. A median
+    over frames and a threshold that is at least twice the tracks' own noise, so that
+    the noise of the one or two tracks on a small limb does not mark it: on the bird,
+    whose σ (4.9 mm) is under its tracks' 5 mm of noise, a fixed 2σ marked a leg
+    every few frames, and, widened over the target's one-second window, dropped the
+    target on half the clean clip's dofs; its feet then landed 36–54 mm off."""
     fr = _frames_at(model, qpos)
+    T = qpos.shape[0]
     r = tracks.residual_norms(fr)  # (T, K), 0 where unseen
     seen = tracks.weights > 0
     if tracks.track_weight is not None:
         seen = seen & (tracks.track_weight[None, :] >= 0.5)
     dom = tracks.dominant_bodies()
-    body_ok = np.ones((qpos.shape[0], model.nbody), dtype=bool)
+    body_ok = np.ones((T, model.nbody), dtype=bool)
+    if not np.any(seen):
+        return body_ok[:, model.dof_bodyid]
+    threshold = max(float(sigmas), AGREE_NOISE * float(np.median(r[seen])))
     # Tracks in each body's subtree: a body's own, then its children's added bottom-up
     # (MuJoCo numbers a parent before its children).
     sub = [set(np.flatnonzero(dom == b).tolist()) for b in range(model.nbody)]
     for b in range(model.nbody - 1, 0, -1):
         sub[int(model.body_parentid[b])] |= sub[b]
     rm = np.where(seen, r, np.nan)
+    half = max(1, round(AGREE_WINDOW_S * fps / 2.0))
     for b in range(1, model.nbody):
         if not sub[b]:
             continue
         cols = rm[:, sorted(sub[b])]
-        has = np.any(np.isfinite(cols), axis=1)
-        med = np.zeros(qpos.shape[0])
-        if np.any(has):
-            med[has] = np.nanmedian(cols[has], axis=1)
-        body_ok[:, b] = med <= sigmas
+        med = _nanmedian_rows(cols)  # (T,), NaN where none is seen
+        body_ok[:, b] = ~(_moving_nanmedian(med, half) > threshold)
     return body_ok[:, model.dof_bodyid]
+
+
+def _nanmedian_rows(a: Array) -> Array:
+    """Median of each row over its finite entries, NaN for a row with none."""
+    out = np.full(a.shape[0], np.nan)
+    has = np.any(np.isfinite(a), axis=1)
+    if np.any(has):
+        out[has] = np.nanmedian(a[has], axis=1)
+    return out
+
+
+def _moving_nanmedian(x: Array, half: int) -> Array:
+    """Median of the finite values of ``x`` within ``half`` frames either side (NaN
+    where there are none)."""
+    if half <= 0:
+        return x
+    pad = np.concatenate((np.full(half, np.nan), x, np.full(half, np.nan)))
+    win = np.lib.stride_tricks.sliding_window_view(pad, 2 * half + 1)
+    return _nanmedian_rows(win)
 
 
 def data_weight(model: mujoco.MjModel, qpos: Array, terms: list[Term], frames: int = 32) -> Array:

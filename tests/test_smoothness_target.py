@@ -151,13 +151,52 @@ def test_input_agrees_marks_the_limb_its_tracks_disagree_with():
     foot = np.flatnonzero(bodies == m.body("foot_l").id)
     tgt[10:20, foot, 0] += 5 * sigma
     tracks = PointTargets(BlendedPoints.from_pointset(pts), tgt, sigma=sigma, huber=None)
-    ok = input_agrees(m, q, tracks, 2.0)
+    ok = input_agrees(m, q, FPS, tracks, 2.0)
     ankle = slice(_dof(m, "ankle_l"), _dof(m, "ankle_l") + 3)
     assert not ok[10:20, ankle].any()
     assert ok[:10].all() and ok[20:].all()
     hip = slice(_dof(m, "hip_l"), _dof(m, "hip_l") + 3)
     assert ok[:, hip].all() and ok[:, :6].all()
     assert ok[:, _dof(m, "knee_r")].all()
+
+
+def test_input_agrees_is_not_fooled_by_track_noise_of_the_size_of_sigma():
+    # The bird's case: the tracks' noise (here σ per axis) is as large as the tracks'
+    # σ, so a track's residual norm is above 2σ in a quarter of the frames. A fixed 2σ
+    # on each frame's median marked the clean input's foot in about one frame in six
+    # (asserted below, as the reason for the rule); the threshold of twice the clip's
+    # median residual and the median over 5 frames mark nothing on the clean input
+    # and still find the foot's tracks moved 6σ off in frames 10–29.
+    from retarget.refine import AGREE_NOISE
+
+    m = biped()
+    Tn = 40
+    q = standing(Tn)
+    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(1, m.nbody)]
+    local = np.array([[0.02, 0, -0.05], [-0.02, 0.03, -0.1], [0, -0.02, -0.15]])
+    bodies = np.repeat([m.body(n).id for n in names], 3)
+    pts = PointSet(bodies, np.tile(local, (len(names), 1)))
+    fr = Sweep(m, threads=1)(q, jac=False)
+    sigma = 0.01
+    tgt = fr.points(None, pts.bodies, pts.local) + np.random.default_rng(3).normal(
+        0, sigma, (Tn, len(bodies), 3)
+    )
+    foot = np.flatnonzero(bodies == m.body("foot_l").id)
+    ankle = slice(_dof(m, "ankle_l"), _dof(m, "ankle_l") + 3)
+    clean = PointTargets(BlendedPoints.from_pointset(pts), tgt, sigma=sigma, huber=None)
+    r = clean.residual_norms(fr)
+    assert 1.4 < np.median(r) < 1.7  # a 3D norm of noise σ per axis: 1.54σ
+    per_frame = np.median(r[:, foot], axis=1)
+    assert np.mean(per_frame > 2.0) > 0.1  # the old rule's false marks
+    assert input_agrees(m, q, FPS, clean).all()
+    moved = tgt.copy()
+    moved[10:30, foot, 0] += 6 * sigma
+    ok = input_agrees(m, q, FPS, PointTargets(BlendedPoints.from_pointset(pts), moved, sigma=sigma))
+    assert not ok[11:29, ankle].any()
+    assert ok[:8].all() and ok[32:].all()
+    hip = slice(_dof(m, "hip_l"), _dof(m, "hip_l") + 3)
+    assert ok[:, hip].all() and ok[:, :6].all()
+    assert AGREE_NOISE * np.median(r) > 2.0  # the noise, not 2σ, set the threshold
 
 
 def test_a_refinement_left_violated_is_redone_without_the_target(monkeypatch):
