@@ -295,9 +295,9 @@ class RefineOptions:
     @classmethod
     def fast(cls, **overrides: Any) -> RefineOptions:
         """Options with the least-squares-like closeness (module docstring): 0.05 s,
-        Huber at 2σ, the smoothness relative to it. 0.67× the Gauss–Newton iterations
-        of the default on the benchmark's speed case, at a higher MPJPE to the ground
-        truth on 38 of its 40 rows. ``overrides`` set any other field."""
+        Huber at 2σ, the smoothness relative to it. 0.7× the Gauss–Newton iterations
+        and 0.75× the solve time of the default on the benchmark's speed case, at a
+        higher MPJPE to the ground truth on 38 of its 40 rows. ``overrides`` set any other field."""
         base: dict[str, Any] = {
             "closeness_rel": 0.05,
             "closeness_max_rad": 0.05,
