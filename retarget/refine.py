@@ -50,13 +50,15 @@ model's ``act_phys_scale``, about a leg length):
   0.05 s, :func:`data_weight`, ``smooth_closeness_rel``; relative to the stiff sparse
   closeness it over-smoothed: fox clean jerk 309 → 217 rad/s³, the ground truth's
   317, fox ``float`` MPJPE 3.8 → 8.6 mm): gait content is below 5 Hz, capture jitter
-  and track noise above; 4 Hz fought the contact phases' onsets in the benchmark. It penalises the
-  departure from the input's own accelerations low-passed at 6 Hz
-  (:func:`retarget.terms.smoothness_target`), not the accelerations themselves: a
-  quadratic low pass takes 7 % off a 3 Hz swing, and the benchmark's ground truths
-  refined with exact tracks moved 3.2 mm (fox) for it, 1.4 mm now. Where the input
-  jitters, disagrees with its tracks (:func:`input_agrees`) or is past a joint's
-  range, its accelerations are no target;
+  and track noise above; 4 Hz fought the contact phases' onsets in the benchmark. It
+  penalises the departure from the input's own accelerations
+  (:func:`retarget.terms.smoothness_target`), not the accelerations themselves, so
+  that what it smooths is the correction: a quadratic low pass takes 7 % off a 3 Hz
+  swing, and the benchmark's fox ground truth refined with exact tracks moved 3.2 mm
+  for it (0.28 mm now). The accelerations as they are, not low-passed: a low-passed
+  target took a landing foot's content above the cut-off away (the bird's feet
+  20–35 mm off at every step). Where the input jitters, disagrees with its tracks
+  (:func:`input_agrees`) or is past a joint's range, its accelerations are no target;
 - contacts detected on the input (:meth:`ContactSchedule.detect`), planted points
   moved by their limb's tracks (:func:`anchors_from_tracks`), one shift for each chain
   of phases that hand over within one contact (heel, then toe), so that the hand-overs
@@ -175,10 +177,10 @@ class RefineOptions:
         closeness itself, as :meth:`fast` sets; a scale: to a least-squares closeness
         at that scale, its rotations capped at ``closeness_max_rad`` times it over
         ``closeness_rel``), ``smooth_relative`` (the smoothness term penalises second
-        differences relative to the input's own low-passed at the cut-off,
+        differences relative to the input's own,
         :func:`retarget.terms.smoothness_target`, so that what is smoothed is the
-        correction and the input's jitter, not its motion; dropped where the input
-        disagrees with its tracks, :func:`input_agrees`, or is past a joint's range;
+        correction, not the motion; dropped where the input jitters, disagrees with
+        its tracks, :func:`input_agrees`, or is past a joint's range;
         a refinement that ends with a constraint violated is redone without it and
         the better kept; False: relative to zero),
         ``lever_min_rel`` (shortest lever of a rotation, fraction of scale).

@@ -21,7 +21,8 @@ numbers compare across terms: a residual of one ``σ`` costs 1.
     The tangent difference to a reference motion, per-dof scales.
 :class:`Smoothness`
     Second differences of the tangent coordinates, per-dof scales, relative to a
-    target (:func:`smoothness_target`: the reference's own, low-passed) or to zero.
+    target (:func:`smoothness_target`: the reference's own where it is trusted) or to
+    zero.
 
 :func:`dof_levers` gives each dof the distance over which it moves the body (its
 subtree's extent), so that a rotation scale can be derived from a position scale:
@@ -640,21 +641,26 @@ def smoothness_target(
     order: int = 4,
     keep: ArrayLike | None = None,
 ) -> Array:
-    """(T, nv) the second differences of ``qpos`` (tangent, per frame²) low-passed at
-    ``cutoff_hz``: the target of :class:`Smoothness` that keeps a motion's own content.
+    """(T, nv) the second differences of ``qpos`` (tangent, per frame²) where the motion
+    may be trusted, 0 elsewhere: the target of :class:`Smoothness` that keeps a
+    motion's own content, so that only what refine adds (its corrections and the
+    tracks' noise) is smoothed.
 
-    The filter is a Butterworth of ``order`` run forwards and backwards (zero phase,
-    gain ½ at the cut-off, flat below it), so a gait's accelerations pass unchanged
-    where the quadratic low-pass of :func:`smoothness_sigma` alone would take 6 % off
-    at half its cut-off.
+    The input's own second differences, not a low pass of them: a low-passed target
+    (a Butterworth at the cut-off, as up to this version) takes the content above the
+    cut-off out of a landing foot, and with few tracks to hold it the foot followed:
+    the bird's feet landed 20–35 mm off at every step at 6 Hz, and on the benchmark
+    the unfiltered target lowers the MPJPE to the ground truth on 34 of its 40 rows
+    (fox clean 1.79 → 1.55 mm, bird 1.95 → 1.73) and the speed case's iterations
+    61 → 47.
 
-    Jitter has a share below the cut-off too, and kept as a target it would be
-    reproduced. So the target is kept only where the input is smooth: over a
-    one-second moving window per dof, white noise with the power seen above the
-    cut-off would put ``κ`` times as much below it (``κ`` from the filter's response
-    and the second difference's, 0.022 at 6 Hz and 30 frames/s); where that exceeds
-    :data:`JITTER_SHARE` of the power seen below, the target is 0 over that window
-    and the term smooths the dof as if it had no target.
+    Jitter kept as a target would be reproduced. So the target is kept only where the
+    input is smooth: over a one-second moving window per dof, white noise with the
+    power seen above the cut-off (split by a Butterworth of ``order`` run forwards and
+    backwards) would put ``κ`` times as much below it (``κ`` from the filter's
+    response and the second difference's, 0.022 at 6 Hz and 30 frames/s); where that
+    exceeds :data:`JITTER_SHARE` of the power seen below, the target is 0 over that
+    window and the term smooths the dof as if it had no target.
 
     ``keep`` (T, nv) bool or None: where the motion may be trusted at all (the input
     agreeing with its tracks, :func:`retarget.refine.input_agrees`); the target is 0
@@ -697,7 +703,7 @@ def smoothness_target(
             raise InputError(f"keep must be ({q.shape[0]}, {model.nv}), got {k.shape}")
         jitter |= ~k[1:-1]
     jitter = maximum_filter1d(jitter.astype(np.uint8), win, axis=0, mode="nearest") > 0
-    out[1:-1] = np.where(jitter, 0.0, low)
+    out[1:-1] = np.where(jitter, 0.0, dd)
     return out
 
 
@@ -707,10 +713,10 @@ class Smoothness(Term):
 
     With ``target`` None, ``a_t = 0``: every acceleration costs, and paired with a
     closeness term this low-passes the reference, its own motion included. A target
-    (:func:`smoothness_target`: the reference's second differences low-passed) makes
-    the term penalise only what departs from the reference's accelerations below the
-    cut-off: corrections, track noise and the reference's own jitter are smoothed, the
-    motion's content below the cut-off is kept as it is.
+    (:func:`smoothness_target`: the reference's own second differences where it may be
+    trusted) makes the term penalise only what departs from the reference's
+    accelerations: corrections and track noise are smoothed, the motion is kept as it
+    is; where the reference jitters or is not trusted the target is 0.
 
     The Gauss–Newton Hessian uses identity Jacobians for the rotation blocks (their
     inter-frame rotations are small), which keeps the temporal coupling diagonal per

@@ -1,4 +1,4 @@
-"""The smoothness target: a motion's own accelerations below the cut-off are kept.
+"""The smoothness target: a motion's own accelerations are kept where it is trusted.
 
 Independent evidence: the exact second difference of a sampled sine
 (``−A (2 − 2cos ω) sin ωt``), the closed-form gain of the closeness + smoothness pair
@@ -45,20 +45,24 @@ def _dof(m: mujoco.MjModel, joint: str) -> int:
     return int(m.joint(joint).dofadr[0])
 
 
-def test_target_is_the_exact_second_difference_of_a_slow_motion():
+def test_target_is_the_exact_second_difference_of_a_smooth_motion():
     m, q = _knees(1.5, 2.5)
+    # A harmonic above the 6 Hz cut-off (a landing's sharp content) that is no jitter:
+    # its share of the knee's accelerations stays under the jitter test's.
+    a_r = m.joint("knee_r").qposadr[0]
+    q[:, a_r] += 0.004 * np.sin(2 * np.pi * 6.5 * np.arange(T) / FPS)
     a = smoothness_target(m, q, FPS, 6.0)
     assert a.shape == (T, m.nv)
     assert np.all(a[0] == 0) and np.all(a[-1] == 0)
     t = np.arange(T)
-    for side, f in (("l", 1.5), ("r", 2.5)):
-        w = 2 * np.pi * f / FPS
-        exact = -0.2 * (2 - 2 * np.cos(w)) * np.sin(w * t)
+    for side, parts in (("l", ((0.2, 1.5),)), ("r", ((0.2, 2.5), (0.004, 6.5)))):
+        exact = np.zeros(T)
+        for amp, f in parts:
+            w = 2 * np.pi * f / FPS
+            exact += -amp * (2 - 2 * np.cos(w)) * np.sin(w * t)
         j = _dof(m, f"knee_{side}")
-        # Butterworth gain at 2.5 Hz of a 6 Hz cut-off, forwards and backwards:
-        # 1 / (1 + (2.5/6)^8) = 0.9991; edges (filter padding) left out.
-        err = np.abs(a[20:-20, j] - exact[20:-20]).max()
-        assert err < 2e-3 * np.abs(exact).max()
+        # The second difference itself, to rounding, edges included.
+        assert np.abs(a[1:-1, j] - exact[1:-1]).max() < 1e-12
     # Dofs that do not move have no target.
     others = np.setdiff1d(np.arange(m.nv), [_dof(m, "knee_l"), _dof(m, "knee_r")])
     assert np.abs(a[:, others]).max() < 1e-12
@@ -94,7 +98,7 @@ def test_jitter_and_distrusted_frames_get_no_target():
 def test_closeness_and_smoothness_keep_a_clean_motion_with_the_target_and_filter_it_without():
     # A 3 Hz knee swing under closeness σc and smoothness at a 6 Hz cut-off. Without a
     # target the pair is the low pass 1 / (1 + (σc/σs)² (2 − 2cos ω)²): 0.929 at 3 Hz.
-    # With the motion's own low-passed accelerations as the target it stays as it is.
+    # With the motion's own accelerations as the target it stays as it is.
     m, q = _knees(3.0, 3.0, amp=0.1)
     sc = 0.05
     ss = smoothness_sigma(sc, FPS, 6.0)
@@ -116,6 +120,26 @@ def test_closeness_and_smoothness_keep_a_clean_motion_with_the_target_and_filter
     )
     assert np.abs(kept.qpos[mid, a] - q[mid, a]).max() < 1e-3 * 0.1
     assert kept.objective["smoothness"] < 1e-3 * plain.objective["smoothness"]
+    # Content above the cut-off is kept too: a 6.5 Hz ripple on the swing. A target
+    # low-passed at the cut-off (what this target was: a Butterworth of order 4, run
+    # forwards and backwards) lets the pair take 40 % of it away.
+    from scipy.signal import butter, sosfiltfilt
+
+    ripple = 0.004 * np.sin(2 * np.pi * 6.5 * np.arange(T) / FPS)
+    qr = q.copy()
+    qr[:, a] += ripple
+    target_r = smoothness_target(m, qr, FPS, 6.0)
+    assert np.abs(target_r).max() > 0  # the ripple is not taken for jitter
+    low = target_r.copy()
+    low[1:-1] = sosfiltfilt(butter(4, 6.0 / (FPS / 2), output="sos"), target_r[1:-1], axis=0)
+
+    def ripple_left(target):
+        sol = solve(Problem(m, qr, FPS, (Closeness(m, qr, sc), Smoothness(m, ss, target=target))))
+        kept = sol.qpos[mid, a] - q[mid, a]  # the solution less the plain swing
+        return np.abs(kept).max() / np.abs(ripple[mid]).max()
+
+    assert ripple_left(target_r) == pytest.approx(1.0, abs=1e-2)
+    assert ripple_left(low) < 0.75
     # Sliced with a window, the target follows the frames.
     part = Smoothness(m, ss, target=target).slice(10, 50)
     assert np.array_equal(part.target, target[10:50])
