@@ -43,7 +43,9 @@ model's ``act_phys_scale``, about a leg length):
   one more goal (the snake's skating) and takes 0.78× the time over the rows; on the
   speed case (the 1000-frame fox, sunk into the floor) it needs 1.5× the Gauss–Newton
   iterations (63 against 42; IRLS converges linearly towards a kink), 76 frames/s
-  against 102. A threshold of 0.75σ held the fox's limb in its body (``selfpen``
+  against 102 (all measured with the low-passed smoothness target and the old
+  agreement test; with today's, 47 against 42 iterations, 99 frames/s against
+  106). A threshold of 0.75σ held the fox's limb in its body (``selfpen``
   22 mm); 0.005 s at 0.125σ broke the CMU ``selfpen`` track goal;
 - smoothness: a second-order low pass at 6 Hz of each dof relative to its data weight
   (the diagonal of the tracks' and a least-squares closeness' Gauss–Newton Hessian at
@@ -297,9 +299,10 @@ class RefineOptions:
     @classmethod
     def fast(cls, **overrides: Any) -> RefineOptions:
         """Options with the least-squares-like closeness (module docstring): 0.05 s,
-        Huber at 2σ, the smoothness relative to it. 0.7× the Gauss–Newton iterations
-        and 0.75× the solve time of the default on the benchmark's speed case, at a
-        higher MPJPE to the ground truth on 38 of its 40 rows. ``overrides`` set any other field."""
+        Huber at 2σ, the smoothness relative to it. 0.9× the Gauss–Newton iterations
+        and solve time of the default on the benchmark's speed case, further from the
+        ground truth (the default's lower MPJPE on 38 of 40 rows was measured before
+        its target and agreement test changed). ``overrides`` set any other field."""
         base: dict[str, Any] = {
             "closeness_rel": 0.05,
             "closeness_max_rad": 0.05,

@@ -90,8 +90,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--fast",
         action="store_true",
-        help="least-squares closeness (RefineOptions.fast): 0.75x the solve time on the "
-        "benchmark's 1000-frame fox, further from the ground truth on 38 of its 40 rows",
+        help="least-squares closeness (RefineOptions.fast): 0.93x the solve time on the "
+        "benchmark's 1000-frame fox, further from the ground truth",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
