@@ -158,19 +158,24 @@ def test_smoothness_with_a_target_gradient_matches_finite_differences():
         Smoothness(m, 0.1, target=np.zeros((6, m.nv + 1)))
 
 
-def test_input_agrees_marks_the_limb_its_tracks_disagree_with():
-    # Three tracks on each body at its exact points; the left foot's move 5σ off in
-    # frames 10–19. Its ankle is marked there; the hip and the root, whose subtrees
-    # hold mostly tracks that agree, are not, nor is any dof in other frames.
+def _three_tracks_per_body(Tn: int):
+    """(model, standing qpos, PointSet of three points on every body, their exact
+    world positions (Tn, K, 3), kinematics, body of each track)."""
     m = biped()
-    Tn = 30
     q = standing(Tn)
     names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(1, m.nbody)]
     local = np.array([[0.02, 0, -0.05], [-0.02, 0.03, -0.1], [0, -0.02, -0.15]])
     bodies = np.repeat([m.body(n).id for n in names], 3)
     pts = PointSet(bodies, np.tile(local, (len(names), 1)))
     fr = Sweep(m, threads=1)(q, jac=False)
-    tgt = fr.points(None, pts.bodies, pts.local).copy()
+    return m, q, pts, fr.points(None, pts.bodies, pts.local).copy(), fr, bodies
+
+
+def test_input_agrees_marks_the_limb_its_tracks_disagree_with():
+    # Three tracks on each body at its exact points; the left foot's move 5σ off in
+    # frames 10–19. Its ankle is marked there; the hip and the root, whose subtrees
+    # hold mostly tracks that agree, are not, nor is any dof in other frames.
+    m, q, pts, tgt, _, bodies = _three_tracks_per_body(30)
     sigma = 0.01
     foot = np.flatnonzero(bodies == m.body("foot_l").id)
     tgt[10:20, foot, 0] += 5 * sigma
@@ -193,18 +198,10 @@ def test_input_agrees_is_not_fooled_by_track_noise_of_the_size_of_sigma():
     # and still find the foot's tracks moved 6σ off in frames 10–29.
     from retarget.refine import AGREE_NOISE
 
-    m = biped()
     Tn = 40
-    q = standing(Tn)
-    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(1, m.nbody)]
-    local = np.array([[0.02, 0, -0.05], [-0.02, 0.03, -0.1], [0, -0.02, -0.15]])
-    bodies = np.repeat([m.body(n).id for n in names], 3)
-    pts = PointSet(bodies, np.tile(local, (len(names), 1)))
-    fr = Sweep(m, threads=1)(q, jac=False)
+    m, q, pts, exact, fr, bodies = _three_tracks_per_body(Tn)
     sigma = 0.01
-    tgt = fr.points(None, pts.bodies, pts.local) + np.random.default_rng(3).normal(
-        0, sigma, (Tn, len(bodies), 3)
-    )
+    tgt = exact + np.random.default_rng(3).normal(0, sigma, (Tn, len(bodies), 3))
     foot = np.flatnonzero(bodies == m.body("foot_l").id)
     ankle = slice(_dof(m, "ankle_l"), _dof(m, "ankle_l") + 3)
     clean = PointTargets(BlendedPoints.from_pointset(pts), tgt, sigma=sigma, huber=None)
