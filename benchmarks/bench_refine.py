@@ -1,7 +1,7 @@
 """retarget.refine against ground truth: artifacts removed, tracks kept, speed.
 
 Run: ``python benchmarks/bench_refine.py [--clips fox,cmu] [--artifacts skate,limit]
-[--frames 90] [--no-speed] [--no-quality] [--regenerate-gt] [--fast]``.
+[--frames 90] [--no-speed] [--no-quality] [--regenerate-gt] [--least-squares]``.
 
 Ground truth
     The CMU human (examples/data/cmu_01_01.bvh, 120 fps resampled to 30 fps, the first
@@ -49,11 +49,11 @@ the corrupted input's.
 
 Speed: the fox Walk looped to 200 and 1000 frames, corrupted by penetration, refined
 with its tracks (windows of 64, overlap 16): setup time, solve time, frames/s; the last
-row is the other closeness (``RefineOptions.fast``, or the default under ``--fast``)
-at 1000 frames, for the ratio of the two within one run.
+row is the other closeness (``RefineOptions.least_squares``, or the default under
+``--least-squares``) at 1000 frames, for the ratio of the two within one run.
 
-``--fast``: every refine (the rows, the exact-track floor, the speed rows) with
-``RefineOptions.fast`` instead of the defaults.
+``--least-squares``: every refine (the rows, the exact-track floor, the speed rows) with
+``RefineOptions.least_squares`` instead of the defaults.
 """
 
 from __future__ import annotations
@@ -86,15 +86,15 @@ MAGNITUDE = {  # relative to scale (m) unless rad
 GT_DIR = Path(__file__).resolve().parent / "data"
 #: Set by ``--regenerate-gt``: clean every clip anew and store the result.
 REGENERATE_GT = False
-#: Set by ``--fast``: refine with RefineOptions.fast instead of the defaults.
-FAST = False
+#: Set by ``--least-squares``: refine with RefineOptions.least_squares instead of the defaults.
+LEAST_SQUARES = False
 
 
 def options(**kw):
     """The refine options of this run (``kw`` on top)."""
     from retarget.refine import RefineOptions
 
-    return RefineOptions.fast(**kw) if FAST else RefineOptions(**kw)
+    return RefineOptions.least_squares(**kw) if LEAST_SQUARES else RefineOptions(**kw)
 
 
 def _gt_path(name, frames):
@@ -326,7 +326,7 @@ class Clip:
             # would also make the ground truth move with refine's outlier scheme).
             # The least-squares closeness: the stored ground truths were cleaned with
             # it when it was the default, and --regenerate-gt should make the same.
-            options=RefineOptions.fast(
+            options=RefineOptions.least_squares(
                 reports=False,
                 self_collision=False,
                 slide_from_tracks=name == "snake",
@@ -541,9 +541,9 @@ def speed():
     per = {}
     parts = ("linearize", "assemble", "factor", "solve", "line_search", "sweep")
     split = {}
-    # The last row: RefineOptions.fast (or the default under --fast) on the same
+    # The last row: RefineOptions.least_squares (or the default under --least-squares) on the same
     # case, for the ratio of the two within one run.
-    other = RefineOptions if FAST else RefineOptions.fast
+    other = RefineOptions if LEAST_SQUARES else RefineOptions.least_squares
     for T, workers, make in (
         (200, None, options),
         (1000, None, options),
@@ -569,7 +569,7 @@ def speed():
         )
         total = time.perf_counter() - t0
         s = res.solver
-        label = "" if make is options else ("  default" if FAST else "  fast")
+        label = "" if make is options else ("  default" if LEAST_SQUARES else "  least-squares")
         if not label:
             if workers is None:
                 per[T] = s["solve_s"] / T
@@ -597,7 +597,11 @@ def main(argv=None):
     ap.add_argument("--frames", type=int, default=90, help="frames of each looped asset clip")
     ap.add_argument("--no-speed", action="store_true")
     ap.add_argument("--no-quality", action="store_true")
-    ap.add_argument("--fast", action="store_true", help="refine with RefineOptions.fast throughout")
+    ap.add_argument(
+        "--least-squares",
+        action="store_true",
+        help="refine with RefineOptions.least_squares throughout",
+    )
     ap.add_argument(
         "--regenerate-gt",
         action="store_true",
@@ -605,7 +609,7 @@ def main(argv=None):
     )
     args = ap.parse_args(argv)
     global REGENERATE_GT, FAST
-    FAST = args.fast
+    FAST = args.least_squares
     print(f"machine: {machine()}")
     print(f"mujoco {mujoco.__version__}, numpy {np.__version__}")
     if args.regenerate_gt:

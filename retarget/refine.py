@@ -37,15 +37,13 @@ model's ``act_phys_scale``, about a leg length):
   win, and where the input is bent far from what its tracks agree on (a limb through
   the body or past its limit) its pull is bounded. It is the only pull where there
   are no tracks. Against that least-squares closeness (0.05 s, Huber at 2σ:
-  :meth:`RefineOptions.fast`) on the benchmark it has a lower MPJPE to the ground
-  truth on 38 of 40 rows (clean: fox 2.67 → 1.79 mm; bird ``selfpen`` 10.49 → 8.25;
-  higher on snake ``limit``, 2.86 → 5.28, and CMU ``selfpen``, 2.06 → 2.22), meets
-  one more goal (the snake's skating) and takes 0.78× the time over the rows; on the
-  speed case (the 1000-frame fox, sunk into the floor) it needs 1.5× the Gauss–Newton
-  iterations (63 against 42; IRLS converges linearly towards a kink), 76 frames/s
-  against 102 (all measured with the low-passed smoothness target and the old
-  agreement test; with today's, 47 against 42 iterations, 99 frames/s against
-  106). A threshold of 0.75σ held the fox's limb in its body (``selfpen``
+  :meth:`RefineOptions.least_squares`) on the benchmark it has a lower MPJPE to the
+  ground truth on 39 of 40 rows (clean: fox 2.23 → 1.55 mm, horse 2.15 → 1.56, bird
+  2.98 → 1.73; bird ``selfpen`` 8.91 → 5.74; higher on snake ``skate``, 1.54 → 2.02),
+  meets the same goals and takes 0.74× the time over the rows; on the speed case (the
+  1000-frame fox, sunk into the floor) it needs 1.1× the Gauss–Newton iterations (47
+  against 42; IRLS converges linearly towards a kink), 99 frames/s against 106. A
+  threshold of 0.75σ held the fox's limb in its body (``selfpen``
   22 mm); 0.005 s at 0.125σ broke the CMU ``selfpen`` track goal;
 - smoothness: a second-order low pass at 6 Hz of each dof relative to its data weight
   (the diagonal of the tracks' and a least-squares closeness' Gauss–Newton Hessian at
@@ -79,8 +77,8 @@ model's ``act_phys_scale``, about a leg length):
   body is sunk into the floor (the median depth of its limb ends in contact,
   :func:`lifted`, ``lift_start``): from the input itself the first linearisation met
   the floor rows partly by bending short-levered ankles, which the closeness took
-  iterations to undo (the speed case with :meth:`RefineOptions.fast`: 54 → 42
-  Gauss–Newton iterations);
+  iterations to undo (the speed case with :meth:`RefineOptions.least_squares`: 54 →
+  42 Gauss–Newton iterations);
 - windows of 64 frames overlapping by 16 (:mod:`retarget.windows`), two chains of them
   solved at once on two cores;
 - an input whose bodies already interpenetrate is first refined without the
@@ -90,7 +88,8 @@ model's ``act_phys_scale``, about a leg length):
   bird's leg driven into its hips ended 40 mm from its four tracks, MPJPE 10.90 →
   10.65 mm).
 
-Speed over accuracy: :meth:`RefineOptions.fast` (the least-squares closeness above).
+:meth:`RefineOptions.least_squares` gives the least-squares closeness above (the
+default before this one; robot retargeting uses it).
 """
 
 from __future__ import annotations
@@ -176,9 +175,9 @@ class RefineOptions:
         squares; bounds the input's pull so that many tracks that agree win over an
         input bent far from them), ``smooth_cutoff_hz`` (None: no
         smoothness), ``smooth_closeness_rel`` (None: the smoothness is relative to the
-        closeness itself, as :meth:`fast` sets; a scale: to a least-squares closeness
-        at that scale, its rotations capped at ``closeness_max_rad`` times it over
-        ``closeness_rel``), ``smooth_relative`` (the smoothness term penalises second
+        closeness itself, as :meth:`least_squares` sets; a scale: to a least-squares
+        closeness at that scale, its rotations capped at ``closeness_max_rad`` times it
+        over ``closeness_rel``), ``smooth_relative`` (the smoothness term penalises second
         differences relative to the input's own,
         :func:`retarget.terms.smoothness_target`, so that what is smoothed is the
         correction, not the motion; dropped where the input jitters, disagrees with
@@ -297,12 +296,12 @@ class RefineOptions:
             )
 
     @classmethod
-    def fast(cls, **overrides: Any) -> RefineOptions:
+    def least_squares(cls, **overrides: Any) -> RefineOptions:
         """Options with the least-squares-like closeness (module docstring): 0.05 s,
-        Huber at 2σ, the smoothness relative to it. 0.9× the Gauss–Newton iterations
-        and solve time of the default on the benchmark's speed case, further from the
-        ground truth (the default's lower MPJPE on 38 of 40 rows was measured before
-        its target and agreement test changed). ``overrides`` set any other field."""
+        Huber at 2σ, the smoothness relative to it. On the benchmark: higher MPJPE to
+        the ground truth than the default on 39 of 40 rows, 1.35× the time over them,
+        0.93× the solve time on the 1000-frame speed case. ``overrides`` set any
+        other field."""
         base: dict[str, Any] = {
             "closeness_rel": 0.05,
             "closeness_max_rad": 0.05,

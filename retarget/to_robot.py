@@ -828,7 +828,7 @@ def refine_robot(
     # The least-squares closeness: the reference is the per-frame IK, whose small
     # per-frame errors are no correction to keep sparse, and bench_retarget's numbers
     # (jerk, how long each robot stands in simulation) were measured with it.
-    ropt = RefineOptions.fast(
+    ropt = RefineOptions.least_squares(
         floor=0.0,
         scale=leg,
         smooth_cutoff_hz=opt.smoothness_hz,

@@ -424,10 +424,10 @@ def test_windows_agree_with_one_window():
     # The default closeness is nearly an L1 norm, whose minimum is flat along the
     # corrections it leaves (a whole-clip solve from the one-piece result still moves
     # an ankle 0.02 rad for 1 % of objective): stationarity in the joints is checked
-    # with RefineOptions.fast's least-squares closeness, in the objective with both.
-    fast = RefineOptions.fast()
+    # with RefineOptions.least_squares's least-squares closeness, in the objective with both.
+    lsq = RefineOptions.least_squares()
     fields = ("closeness_rel", "closeness_max_rad", "closeness_huber", "smooth_closeness_rel")
-    for close, move_tol in (({f: getattr(fast, f) for f in fields}, 2e-3), ({}, None)):
+    for close, move_tol in (({f: getattr(lsq, f) for f in fields}, 2e-3), ({}, None)):
         _windows_agree(m, q, close, move_tol)
 
 
@@ -554,10 +554,10 @@ def test_cli_refines_a_qpos_file_and_never_overwrites(tmp_path):
     doc = json.loads(rep.read_text())
     assert doc["solver"]["windows"] >= 2 and doc["solver"]["chains"] == 1
     assert main([*args, "--workers", "0"]) == 2
-    # --fast: RefineOptions.fast, recorded in the report.
+    # --least-squares: RefineOptions.least_squares, recorded in the report.
     assert doc["options"]["closeness_rel"] == 0.01
     assert doc["options"]["smooth_closeness_rel"] == 0.05
-    assert main([*args, "--fast"]) == 0
+    assert main([*args, "--least-squares"]) == 0
     doc = json.loads(rep.read_text())
     assert doc["options"]["closeness_rel"] == 0.05
     assert doc["options"]["smooth_closeness_rel"] is None
@@ -614,7 +614,7 @@ def test_smoothness_is_relative_to_a_least_squares_closeness():
     """With smooth_closeness_rel the smoothness's data weight counts the closeness as
     least squares at that scale, whatever the (sparse, stiffer) closeness refine
     optimises: without tracks the smoothness scale follows smooth_closeness_rel
-    alone. Without it (RefineOptions.fast), the closeness itself."""
+    alone. Without it (RefineOptions.least_squares), the closeness itself."""
     m = biped()
     q = standing(30)
     knee = m.joint("knee_r").qposadr[0]
@@ -625,21 +625,21 @@ def test_smoothness_is_relative_to_a_least_squares_closeness():
         (sm,) = [t for t in problem.terms if t.name == "smoothness"]
         return sm.sigma
 
-    fast = RefineOptions.fast(reports=False, window=None)
-    assert fast.closeness_rel == 0.05 and fast.smooth_closeness_rel is None
-    base = smooth_sigma(fast)
+    lsq = RefineOptions.least_squares(reports=False, window=None)
+    assert lsq.closeness_rel == 0.05 and lsq.smooth_closeness_rel is None
+    base = smooth_sigma(lsq)
     assert QUIET.closeness_rel == 0.01 and QUIET.smooth_closeness_rel == 0.05
     for opt in (
         QUIET,
         replace(QUIET, closeness_rel=0.005, closeness_max_rad=0.005, closeness_huber=None),
     ):
-        # Relative to a least-squares closeness at 0.05: RefineOptions.fast's scale.
+        # Relative to a least-squares closeness at 0.05: RefineOptions.least_squares's scale.
         assert np.abs(smooth_sigma(opt) - base).max() <= 1e-12 * np.abs(base).max()
     assert np.allclose(
         smooth_sigma(replace(QUIET, smooth_closeness_rel=0.1)), 2.0 * base, rtol=1e-9, atol=0
     )
-    # RefineOptions.fast follows its own closeness: a stiffer one smooths more.
-    stiff = smooth_sigma(replace(fast, closeness_rel=0.025, closeness_max_rad=0.025))
+    # RefineOptions.least_squares follows its own closeness: a stiffer one smooths more.
+    stiff = smooth_sigma(replace(lsq, closeness_rel=0.025, closeness_max_rad=0.025))
     assert np.allclose(stiff, 0.5 * base, rtol=1e-9, atol=0)
     with pytest.raises(InputError, match="smooth_closeness_rel"):
         RefineOptions(smooth_closeness_rel=0.0)
@@ -648,8 +648,8 @@ def test_smoothness_is_relative_to_a_least_squares_closeness():
 def test_sparse_closeness_moves_a_clean_input_less_under_noisy_tracks_and_still_repairs():
     """The default nearly-L1 closeness holds the input where its tracks agree with it
     to within their noise (5 mm on 40 tracks), and still lets them pull a knee bent
-    0.4 rad back, better than RefineOptions.fast's least-squares one. Measured over
-    three noise seeds: clean 1.18 mm moved against the fast one's 1.45; bent
+    0.4 rad back, better than RefineOptions.least_squares's least-squares one. Measured over
+    three noise seeds: clean 1.18 mm moved against the least-squares one's 1.45; bent
     1.18–1.21 mm from the truth against 1.50–1.54 (input 11.35).
     """
     m = biped()
@@ -668,12 +668,12 @@ def test_sparse_closeness_moves_a_clean_input_less_under_noisy_tracks_and_still_
     def error(qq):
         return float(np.linalg.norm(Sweep(m)(qq, jac=False).xpos[:, ids] - truth, axis=-1).mean())
 
-    fast = RefineOptions.fast(reports=False, window=None)
+    lsq = RefineOptions.least_squares(reports=False, window=None)
     err = {
         (name, which): error(refine(m, inp, FPS, tracks=noisy, skin=skin, options=o).qpos)
-        for name, o in (("fast", fast), ("sparse", QUIET))
+        for name, o in (("lsq", lsq), ("sparse", QUIET))
         for which, inp in (("clean", q), ("bent", bent))
     }
-    assert err["sparse", "clean"] < 0.9 * err["fast", "clean"]
-    assert err["sparse", "bent"] < 0.9 * err["fast", "bent"]
+    assert err["sparse", "clean"] < 0.9 * err["lsq", "clean"]
+    assert err["sparse", "bent"] < 0.9 * err["lsq", "bent"]
     assert err["sparse", "bent"] < 0.15 * error(bent)

@@ -88,10 +88,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-self-collision", action="store_true", help="skip self-collision")
     p.add_argument("--iterations", type=int, help="Gauss–Newton iterations per window")
     p.add_argument(
-        "--fast",
+        "--least-squares",
         action="store_true",
-        help="least-squares closeness (RefineOptions.fast): 0.93x the solve time on the "
-        "benchmark's 1000-frame fox, further from the ground truth",
+        help="least-squares closeness (RefineOptions.least_squares), the default before "
+        "the nearly-L1 one: further from the ground truth on 39 of the benchmark's 40 rows",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -176,7 +176,7 @@ def run(args: argparse.Namespace) -> int:
         if args.iterations is None
         else SolverOptions(max_iterations=args.iterations)
     )
-    make = RefineOptions.fast if args.fast else RefineOptions
+    make = RefineOptions.least_squares if args.least_squares else RefineOptions
     opt = make(
         floor=_floor(args.floor),
         contacts=not args.no_contacts,
