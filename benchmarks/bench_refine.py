@@ -1,7 +1,7 @@
 """retarget.refine against ground truth: artifacts removed, tracks kept, speed.
 
 Run: ``python benchmarks/bench_refine.py [--clips fox,cmu] [--artifacts skate,limit]
-[--frames 90] [--no-speed] [--no-quality] [--regenerate-gt] [--least-squares]``.
+[--frames 90] [--no-speed] [--no-quality] [--regenerate-gt] [--least-squares] [--no-tracks]``.
 
 Ground truth
     The CMU human (examples/data/cmu_01_01.bvh, 120 fps resampled to 30 fps, the first
@@ -54,6 +54,11 @@ row is the other closeness (``RefineOptions.least_squares``, or the default unde
 
 ``--least-squares``: every refine (the rows, the exact-track floor, the speed rows) with
 ``RefineOptions.least_squares`` instead of the defaults.
+
+``--no-tracks``: the same refines without the tracks (a generated clip has none); the
+``exact-tr`` row is then the ground truth refined without tracks, and the track
+error column still measures against the noisy tracks, so its goal is not the
+issue's.
 """
 
 from __future__ import annotations
@@ -88,6 +93,14 @@ GT_DIR = Path(__file__).resolve().parent / "data"
 REGENERATE_GT = False
 #: Set by ``--least-squares``: refine with RefineOptions.least_squares instead of the defaults.
 LEAST_SQUARES = False
+#: Set by ``--no-tracks``: refine every row and the speed case without their tracks (a
+#: generated clip that has none); the ground truths are still cleaned with theirs.
+NO_TRACKS = False
+
+
+def observed(tracks, skin):
+    """The (tracks, skin) refine gets in this run: none under ``--no-tracks``."""
+    return (None, None) if NO_TRACKS else (tracks, skin)
 
 
 def options(**kw):
@@ -470,12 +483,13 @@ def quality(clips, artifacts, frames):
         )
         # The floor of the MPJPE column: the ground truth refined with its tracks
         # without their noise (what the smoothness and the contacts alone change).
+        tr, sk = observed(clip.exact_tracks(), clip.skin)
         exact = refine(
             clip.model,
             clip.qpos,
             clip.fps,
-            tracks=clip.exact_tracks(),
-            skin=clip.skin,
+            tracks=tr,
+            skin=sk,
             joint_map=clip.jm,
             options=options(reports=False),
         )
@@ -488,12 +502,13 @@ def quality(clips, artifacts, frames):
                 continue
             gt_frames[art] = clip.metrics(clip.qpos, mask, bodies)
             t0 = time.perf_counter()
+            tr, sk = observed(clip.tracks, clip.skin)
             res = refine(
                 clip.model,
                 qc,
                 clip.fps,
-                tracks=clip.tracks,
-                skin=clip.skin,
+                tracks=tr,
+                skin=sk,
                 joint_map=clip.jm,
                 options=options(reports=False),
             )
@@ -558,12 +573,13 @@ def speed():
         tr = base.tracks
         tracks = Tracks(tr.positions[:T], tr.visibility[:T], tr.valid, tr.fps)
         t0 = time.perf_counter()
+        tr, sk = observed(tracks, base.skin)
         res = refine(
             base.model,
             qc,
             base.fps,
-            tracks=tracks,
-            skin=base.skin,
+            tracks=tr,
+            skin=sk,
             joint_map=base.jm,
             options=make(reports=False, workers=workers),
         )
@@ -603,13 +619,17 @@ def main(argv=None):
         help="refine with RefineOptions.least_squares throughout",
     )
     ap.add_argument(
+        "--no-tracks", action="store_true", help="refine the rows and the speed case without tracks"
+    )
+    ap.add_argument(
         "--regenerate-gt",
         action="store_true",
         help="clean the ground truths anew with the current refine and store them",
     )
     args = ap.parse_args(argv)
-    global REGENERATE_GT, FAST
-    FAST = args.least_squares
+    global REGENERATE_GT, LEAST_SQUARES, NO_TRACKS
+    LEAST_SQUARES = args.least_squares
+    NO_TRACKS = args.no_tracks
     print(f"machine: {machine()}")
     print(f"mujoco {mujoco.__version__}, numpy {np.__version__}")
     if args.regenerate_gt:
