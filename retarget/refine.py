@@ -559,7 +559,9 @@ def build_problem(
                 # A joint the projection moved was past its range: an artifact there.
                 moved = np.abs(Tangent(model).difference(q, ref)) > 1e-9
                 keep = ~moved if keep is None else keep & ~moved
-            target = smoothness_target(model, ref, fps, cut, keep=keep)
+            # Without tracks nothing corroborates the input's sharp content (jitter the
+            # jitter test misses would be kept): its accelerations low-passed instead.
+            target = smoothness_target(model, ref, fps, cut, keep=keep, filtered=track_term is None)
         terms.append(Smoothness(model, smoothness_sigma(1.0 / np.sqrt(w), fps, cut), target=target))
 
     cons: list[Constraint] = []

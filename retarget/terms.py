@@ -640,6 +640,7 @@ def smoothness_target(
     *,
     order: int = 4,
     keep: ArrayLike | None = None,
+    filtered: bool = False,
 ) -> Array:
     """(T, nv) the second differences of ``qpos`` (tangent, per frame²) where the motion
     may be trusted, 0 elsewhere: the target of :class:`Smoothness` that keeps a
@@ -665,6 +666,13 @@ def smoothness_target(
     ``keep`` (T, nv) bool or None: where the motion may be trusted at all (the input
     agreeing with its tracks, :func:`retarget.refine.input_agrees`); the target is 0
     within a window of where it is False.
+
+    ``filtered``: the second differences low-passed at the cut-off (the same
+    Butterworth) instead, for a motion that nothing else corroborates. Jitter too
+    small for the jitter test is then not reproduced: without tracks, on the demo's
+    CMU clip with 2 cm of jitter injected, the unfiltered target left 2.96 mm of
+    jitter after refine (and 0.20 mm in the floor) and the low-passed one 2.43
+    (none).
 
     Rows 0 and T−1 (no second difference there) are 0; a motion of fewer than 3
     frames gives all zeros.
@@ -703,7 +711,7 @@ def smoothness_target(
             raise InputError(f"keep must be ({q.shape[0]}, {model.nv}), got {k.shape}")
         jitter |= ~k[1:-1]
     jitter = maximum_filter1d(jitter.astype(np.uint8), win, axis=0, mode="nearest") > 0
-    out[1:-1] = np.where(jitter, 0.0, dd)
+    out[1:-1] = np.where(jitter, 0.0, low if filtered else dd)
     return out
 
 
