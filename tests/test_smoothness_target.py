@@ -66,6 +66,27 @@ def test_target_is_the_exact_second_difference_of_a_smooth_motion():
     # Dofs that do not move have no target.
     others = np.setdiff1d(np.arange(m.nv), [_dof(m, "knee_l"), _dof(m, "knee_r")])
     assert np.abs(a[:, others]).max() < 1e-12
+    # filtered: low-passed at the cut-off (what refine uses without tracks). The
+    # 1.5 Hz swing passes (Butterworth gain 1/(1 + (1.5/6)^8) forwards and backwards,
+    # edges left out); the 6.5 Hz ripple loses most of itself.
+    f = smoothness_target(m, q, FPS, 6.0, filtered=True)
+    jl, jr = _dof(m, "knee_l"), _dof(m, "knee_r")
+    assert np.abs(f[20:-20, jl] - a[20:-20, jl]).max() < 2e-3 * np.abs(a[:, jl]).max()
+    w = 2 * np.pi * 6.5 / FPS
+    ripple = -0.004 * (2 - 2 * np.cos(w)) * np.sin(w * t)
+    swing = a[:, jr] - ripple
+    left = np.abs(f[20:-20, jr] - swing[20:-20]).max() / np.abs(ripple).max()
+    assert left < 0.5
+
+
+def test_refine_without_tracks_low_passes_the_target():
+    from retarget.refine import RefineOptions, build_problem
+
+    m, q = _knees(1.5, 2.5)
+    opt = RefineOptions(reports=False, window=None)
+    problem, _ = build_problem(m, q, FPS, options=opt)
+    (sm,) = [t for t in problem.terms if t.name == "smoothness"]
+    assert np.array_equal(sm.target, smoothness_target(m, q, FPS, 6.0, filtered=True))
 
 
 def test_jitter_and_distrusted_frames_get_no_target():
