@@ -55,10 +55,12 @@ model's ``act_phys_scale``, about a leg length):
   (:func:`retarget.terms.smoothness_target`), not the accelerations themselves, so
   that what it smooths is the correction: a quadratic low pass takes 7 % off a 3 Hz
   swing, and the benchmark's fox ground truth refined with exact tracks moved 3.2 mm
-  for it (0.28 mm now). The accelerations as they are, not low-passed: a low-passed
-  target took a landing foot's content above the cut-off away (the bird's feet
-  20–35 mm off at every step). Where the input jitters, disagrees with its tracks
-  (:func:`input_agrees`) or is past a joint's range, its accelerations are no target;
+  for it (0.28 mm now). With tracks, the accelerations as they are, not low-passed:
+  a low-passed target took a landing foot's content above the cut-off away (the
+  bird's feet 20–35 mm off at every step); without tracks, nothing corroborates that
+  content, and they are low-passed at the cut-off. Where the input jitters,
+  disagrees with its tracks (:func:`input_agrees`) or is past a joint's range, its
+  accelerations are no target;
 - contacts detected on the input (:meth:`ContactSchedule.detect`), planted points
   moved by their limb's tracks (:func:`anchors_from_tracks`), one shift for each chain
   of phases that hand over within one contact (heel, then toe), so that the hand-overs
