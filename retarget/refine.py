@@ -674,9 +674,7 @@ def lifted(
         if not depths:
             return qpos
         D = np.stack(depths, axis=1)  # (T, groups), NaN where not in contact
-        have = np.isfinite(D).any(axis=1)
-        depth = np.zeros(qpos.shape[0])
-        depth[have] = np.nanmedian(D[have], axis=1)
+        depth = np.nan_to_num(_nanmedian_rows(D), nan=0.0)
     else:
         depth = floor - low.min(axis=1)
     # Depths of a micrometre or less are feet on the floor to rounding: lifting by them
