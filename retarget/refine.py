@@ -73,6 +73,11 @@ model's ``act_phys_scale``, about a leg length):
   leaving (``ContactOptions.arrival_factor``: a hoof within the contact height for two
   frames before it lands, at 280–300 mm/frame, made the slide test let its whole
   stance go);
+- without tracks, a character lying on the floor (a contact group longer than half
+  its scale, ``slide_lying_rel``: a snake's belly) keeps the slides its input shows
+  (:func:`slides_from_input`): holding every phase of the benchmark's snake, whose
+  belly slides at 52 mm/frame, left it 357 mm from its ground truth (0.18 mm now); a
+  character on limb ends has every phase held, a slide being an artifact there;
 - constraint tolerance unit 1e-3 s (1 mm) and 1e-3 rad; self-collision pairs detected
   within max(0.01 s, 5 mm) and held 0.5 mm apart;
 - the solve starts from the input with its root raised, per frame, by how far the
@@ -144,9 +149,11 @@ __all__ = [
     "anchors_from_tracks",
     "build_problem",
     "data_weight",
+    "group_spans",
     "lifted",
     "refine",
     "rejudged",
+    "slides_from_input",
     "slides_from_tracks",
 ]
 
@@ -202,10 +209,16 @@ class RefineOptions:
         ``slide_travel_rel`` (fraction of scale, None: speed only), drops its contact
         rows (the floor inequality stays)
         (:func:`slides_from_tracks`: a snake slides on its belly; skating the tracks
-        themselves show is followed, not removed); ``redetect_depth_rel`` (fraction of
-        scale, None: never): with tracks, an input whose geometry sinks deeper than
-        this below the floor has its contacts detected on a first pass that follows
-        the tracks without contacts, not on the input itself.
+        themselves show is followed, not removed); ``slide_lying_rel``: without tracks, a
+        character with a contact group that spans more than this fraction of scale
+        along its body lies on the floor (a snake's belly; a foot spans 0.05–0.24) and
+        moves by sliding: its phases whose planted point slides in the input itself
+        (the same test) are not held (:func:`slides_from_input`); a character on limb
+        ends has every phase held, its slides being artifacts. None: every phase
+        held; ``redetect_depth_rel`` (fraction of scale, None: never): with tracks, an
+        input whose geometry sinks deeper than this below the floor has its contacts
+        detected on a first pass that follows the tracks without contacts, not on the
+        input itself.
     Solver
         ``optimize_slides``: the slide joints ``mjcf.build`` adds (``<body>_tx/_ty/_tz``)
         carry a character's animated bone translations (squash and stretch); by default
@@ -245,6 +258,7 @@ class RefineOptions:
     anchors: str = "auto"
     slide_from_tracks: bool = True
     slide_travel_rel: float | None = 0.02
+    slide_lying_rel: float | None = 0.5
     redetect_depth_rel: float | None = 0.1
     optimize_slides: bool | None = None
     lift_start: bool = True
@@ -272,7 +286,12 @@ class RefineOptions:
             raise InputError(
                 f"RefineOptions.smooth_cutoff_hz must be > 0 or None, got {self.smooth_cutoff_hz!r}"
             )
-        for name in ("slide_travel_rel", "redetect_depth_rel", "smooth_closeness_rel"):
+        for name in (
+            "slide_travel_rel",
+            "slide_lying_rel",
+            "redetect_depth_rel",
+            "smooth_closeness_rel",
+        ):
             v = getattr(self, name)
             if v is not None and not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise InputError(f"RefineOptions.{name} must be > 0 or None, got {v!r}")
@@ -893,35 +912,103 @@ def slides_from_tracks(
         if have.sum() < 3:
             continue
         r = np.array([np.median(res[a + i, ks[ok[i]], :2], axis=0) for i in np.flatnonzero(have)])
-        path = x[have] + r
-        tt = t[have] / fps
-        tc = tt - tt.mean()
-        dev = path - path.mean(axis=0)
-        v = (tc @ dev) / (tc @ tc)
-        # The velocity's standard error from the fit's scatter (track noise over a
-        # short phase): a slide must stand out of it by one, or a planted foot with a
-        # few noisy tracks is let go (the bird's dragged foot: 0.8 mm/frame of skating
-        # left when held, 11.8 when let go). Not by two or three: the snake's short
-        # belly phases were then held, and refine left its tracks by 130 mm.
-        n = len(tt)
-        scatter = dev - tc[:, None] * v[None, :]
-        se = np.sqrt(float(np.sum(scatter**2)) / (2 * max(n - 2, 1)) / float(tc @ tc))
-        if float(np.linalg.norm(v)) > speed + se:
-            hold[a:e, b] = False
-            continue
-        if travel is None or n < 4:
-            continue
-        # A slower slide, or a sway with no net velocity, that still carries the point
-        # further than ``travel``: the path's spread about its mean beyond the per-frame
-        # noise (from second differences, which smooth motion barely has: iid noise of
-        # mean square s2 gives 6 s2) exceeds a uniform slide of ``travel`` (mean
-        # square travel² / 12), and the sampling error of the spread by three.
-        spread2 = float(np.mean(np.sum(dev**2, axis=1)))
-        noise2 = float(np.mean(np.sum(np.diff(path, 2, axis=0) ** 2, axis=1))) / 6.0
-        excess = spread2 - noise2
-        if excess > travel**2 / 12.0 and excess > 3.0 * np.sqrt(2.0 / n) * noise2:
+        if _phase_slides(x[have] + r, t[have] / fps, speed, travel):
             hold[a:e, b] = False
     return schedule.with_hold(hold, fr, speed / fps)
+
+
+def group_spans(model: mujoco.MjModel, schedule: ContactSchedule) -> dict[int, float]:
+    """Each contact group's span (group of :attr:`ContactSchedule.group` -> m): the
+    longest path through the kinematic tree, over the bones' rest lengths
+    (``body_pos``), between two of its bodies. A foot's heel and toe are 0.05–0.24
+    scale apart on the benchmark's assets, a snake's belly 3.8 scale."""
+    depth = np.zeros(model.nbody)
+    for b in range(1, model.nbody):
+        depth[b] = depth[model.body_parentid[b]] + float(np.linalg.norm(model.body_pos[b]))
+
+    def chain(b: int) -> list[int]:
+        out = [b]
+        while b > 0:
+            b = int(model.body_parentid[b])
+            out.append(b)
+        return out
+
+    spans: dict[int, float] = {}
+    group = np.asarray(schedule.group)
+    for g in np.unique(group):
+        members = [int(x) for x in np.asarray(schedule.bodies)[group == g]]
+        span = 0.0
+        for i, u in enumerate(members):
+            up = chain(u)
+            for v in members[i + 1 :]:
+                vs = set(chain(v))
+                common = next(x for x in up if x in vs)
+                span = max(span, float(depth[u] + depth[v] - 2.0 * depth[common]))
+        spans[int(g)] = span
+    return spans
+
+
+def slides_from_input(
+    model: mujoco.MjModel,
+    qpos: Array,
+    schedule: ContactSchedule,
+    fps: float,
+    speed: float,
+    travel: float | None,
+    lying: float,
+) -> ContactSchedule:
+    """Without tracks: when the character lies on the floor (one of its contact groups
+    spans more than ``lying`` m along its body, :func:`group_spans`), ``schedule``
+    with the phases whose planted point slides in ``qpos`` itself (the test of
+    :func:`slides_from_tracks` on the input's own path) no longer held; otherwise
+    ``schedule`` as it is.
+
+    A character standing on limb ends moves by static contacts, so a slide of one of
+    them is an artifact (a dragged foot; a whole body gliding) and is held. One that
+    lies on the floor moves by sliding on it (a snake's belly: every phase of the
+    benchmark's snake slides, its head's for the whole clip, and holding them left it
+    357 mm from its ground truth), and without tracks nothing says that its input's
+    slides are wrong."""
+    if max(group_spans(model, schedule).values(), default=0.0) <= lying:
+        return schedule
+    fr = _frames_at(model, qpos)
+    hold = schedule.hold.copy()  # type: ignore[union-attr]
+    for b, a, e in schedule.phases():
+        x = fr.points(np.arange(a, e), np.full(e - a, schedule.bodies[b]), schedule.local[a:e, b])
+        if e - a >= 3 and _phase_slides(x[:, :2], np.arange(a, e) / fps, speed, travel):
+            hold[a:e, b] = False
+    return schedule.with_hold(hold, fr, speed / fps)
+
+
+def _phase_slides(path: Array, tt: Array, speed: float, travel: float | None) -> bool:
+    """Whether a planted point's horizontal ``path`` (n, 2) m at times ``tt`` (n,) s
+    slides: its least-squares velocity exceeds ``speed`` (m/s) by one standard error,
+    or, with ``travel`` (m), its spread about its mean beyond its noise is that of a
+    uniform slide longer than ``travel`` (see :func:`slides_from_tracks`)."""
+    tc = tt - tt.mean()
+    dev = path - path.mean(axis=0)
+    v = (tc @ dev) / (tc @ tc)
+    # The velocity's standard error from the fit's scatter (track noise over a
+    # short phase): a slide must stand out of it by one, or a planted foot with a
+    # few noisy tracks is let go (the bird's dragged foot: 0.8 mm/frame of skating
+    # left when held, 11.8 when let go). Not by two or three: the snake's short
+    # belly phases were then held, and refine left its tracks by 130 mm.
+    n = len(tt)
+    scatter = dev - tc[:, None] * v[None, :]
+    se = np.sqrt(float(np.sum(scatter**2)) / (2 * max(n - 2, 1)) / float(tc @ tc))
+    if float(np.linalg.norm(v)) > speed + se:
+        return True
+    if travel is None or n < 4:
+        return False
+    # A slower slide, or a sway with no net velocity, that still carries the point
+    # further than ``travel``: the path's spread about its mean beyond the per-frame
+    # noise (from second differences, which smooth motion barely has: iid noise of
+    # mean square s2 gives 6 s2) exceeds a uniform slide of ``travel`` (mean square
+    # travel² / 12), and the sampling error of the spread by three.
+    spread2 = float(np.mean(np.sum(dev**2, axis=1)))
+    noise2 = float(np.mean(np.sum(np.diff(path, 2, axis=0) ** 2, axis=1))) / 6.0
+    excess = spread2 - noise2
+    return bool(excess > travel**2 / 12.0 and excess > 3.0 * np.sqrt(2.0 / n) * noise2)
 
 
 def _with_schedule(problem: Problem, schedule: ContactSchedule) -> Problem:
@@ -1094,6 +1181,26 @@ def refine(
                 options=opt.contact,
             )
             problem = _with_schedule(problem, schedule)
+    if (
+        contacts is None
+        and tracks is None
+        and opt.slide_lying_rel is not None
+        and schedule is not None
+        and len(schedule.bodies)
+    ):
+        from act_phys.checks.base import CheckOptions
+
+        rel = opt.slide_travel_rel
+        schedule = slides_from_input(
+            model,
+            problem.qpos,
+            schedule,
+            fps,
+            CheckOptions().skate_speed_rel * float(info["scale"]),
+            None if rel is None else rel * float(info["scale"]),
+            opt.slide_lying_rel * float(info["scale"]),
+        )
+        problem = _with_schedule(problem, schedule)
     anchors = opt.anchors
     if anchors == "auto":
         anchors = "tracks" if tracks is not None else "input"

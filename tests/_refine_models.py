@@ -150,3 +150,50 @@ def rolling(T: int, pitch: float = 0.02) -> np.ndarray:
     low = GeometryPoints.from_model(m).lowest(Sweep(m, threads=1)(q, jac=False)).min(axis=1)
     q[:, 2] -= low
     return q
+
+
+#: Segments of :func:`worm`, their length (m) and capsule radius (m).
+WORM_SEGMENTS, WORM_LENGTH, WORM_RADIUS = 6, 0.15, 0.03
+
+
+@functools.lru_cache(maxsize=1)
+def worm() -> mujoco.MjModel:
+    """A limbless creature lying on the floor along +x: a free head segment and five
+    more behind it, each on a hinge about z (range ±1 rad) at the end of the one
+    before; capsules of :data:`WORM_RADIUS` whose bottoms touch z = 0 at qpos0; a
+    ``contact:`` site under each of the last four segments (one contact group, 0.45 m
+    along the body, as a snake's belly); scale 0.5 m."""
+    spec = mujoco.MjSpec()
+    spec.modelname = "worm"
+    spec.add_numeric(name="act_phys_scale", data=[0.5], size=1)
+    wb = spec.worldbody
+    wb.add_geom(name="floor", type=_G.mjGEOM_PLANE, size=[0, 0, 0.05])
+    body = wb.add_body(name="seg0", pos=[0, 0, WORM_RADIUS])
+    body.add_joint(name="root", type=_J.mjJNT_FREE)
+    for k in range(WORM_SEGMENTS):
+        if k:
+            body = body.add_body(name=f"seg{k}", pos=[-WORM_LENGTH, 0, 0])
+            body.add_joint(name=f"bend{k}", type=_J.mjJNT_HINGE, axis=[0, 0, 1], range=[-1, 1])
+        body.add_geom(
+            name=f"seg{k}_g",
+            type=_G.mjGEOM_CAPSULE,
+            fromto=[-0.02, 0, 0, -WORM_LENGTH + 0.02, 0, 0],
+            size=[WORM_RADIUS, 0, 0],
+        )
+        if k >= WORM_SEGMENTS - 4:
+            body.add_site(name=f"contact:seg{k}", pos=[-WORM_LENGTH / 2, 0, -WORM_RADIUS])
+    spec.compiler.degree = False
+    return spec.compile()
+
+
+def slithering(T: int, speed: float = 0.005) -> np.ndarray:
+    """(T, nq) :func:`worm` sliding forward along +x by ``speed`` m/frame as a whole
+    while it sways: each hinge bends by 0.15 rad · sin(2π t / 20 frames − k), so that
+    its belly's points slide forward and sideways the whole time."""
+    m = worm()
+    q = np.tile(m.qpos0, (T, 1))
+    q[:, 0] += speed * np.arange(T)
+    for k in range(1, WORM_SEGMENTS):
+        adr = m.joint(f"bend{k}").qposadr[0]
+        q[:, adr] = 0.15 * np.sin(2 * np.pi * np.arange(T) / 20.0 - k)
+    return q

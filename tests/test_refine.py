@@ -9,7 +9,17 @@ from dataclasses import replace
 import mujoco
 import numpy as np
 import pytest
-from _refine_models import biped, biped_spec, biped_with_toes, rolling, standing, two_capsules
+from _refine_models import (
+    WORM_LENGTH,
+    biped,
+    biped_spec,
+    biped_with_toes,
+    rolling,
+    slithering,
+    standing,
+    two_capsules,
+    worm,
+)
 
 from act_phys.checks import check
 from act_phys.errors import InputError
@@ -17,7 +27,7 @@ from act_phys.tracks import SkinPrior, Tracks
 from retarget.constraints import ContactOptions, ContactSchedule, GeometryPoints, JointLimits
 from retarget.kinematics import PointSet
 from retarget.optimize import Sweep, Tangent, solve
-from retarget.refine import Keypoints, RefineOptions, build_problem, refine
+from retarget.refine import Keypoints, RefineOptions, build_problem, group_spans, refine
 
 FPS = 30.0
 QUIET = RefineOptions(reports=False, window=None)
@@ -391,6 +401,45 @@ def test_a_slow_slide_the_tracks_show_over_a_long_way_is_followed():
     assert res.contacts.hold[res.contacts.pin].all()
     with pytest.raises(InputError, match="slide_travel_rel"):
         RefineOptions(slide_travel_rel=0.0)
+
+
+def test_a_contact_group_spans_the_path_between_its_bodies():
+    # The worm's belly: four segments in a chain, three bone lengths from end to end;
+    # a toe 0.1 m ahead and 0.04 m below its ankle; a foot alone spans nothing.
+    q = slithering(4)
+    assert group_spans(worm(), ContactSchedule.detect(worm(), q, FPS)) == {
+        0: pytest.approx(3 * WORM_LENGTH, abs=1e-12)
+    }
+    m = biped_with_toes()
+    spans = group_spans(m, ContactSchedule.detect(m, rolling(8), FPS))
+    assert spans and all(v == pytest.approx(np.hypot(0.1, 0.04), abs=1e-12) for v in spans.values())
+    m = biped()
+    assert set(group_spans(m, ContactSchedule.detect(m, standing(8), FPS)).values()) == {0.0}
+
+
+def test_without_tracks_a_body_lying_on_the_floor_keeps_its_slide():
+    # The worm slides 5 mm/frame (0.15 m/s, over the 0.05 m/s skate speed) and sways:
+    # its belly (a contact group 0.9 of its scale long) lies on the floor, so without
+    # tracks its slide is how it moves and is kept.
+    m = worm()
+    q = slithering(40)
+    res = refine(m, q, FPS, options=QUIET)
+    assert res.contacts.pin.any() and not res.contacts.hold.any()
+    assert res.to_dict()["contacts"]["sliding_phases"] == len(res.contacts.phases())
+    pos = Sweep(m, threads=1)(res.qpos, jac=False).xpos[:, 1:]
+    ref = Sweep(m, threads=1)(q, jac=False).xpos[:, 1:]
+    assert np.abs(pos - ref).max() < 1e-3
+    # Held as a legged character's would be, the belly is pinned and the worm is
+    # dragged back from its input by about half its 0.2 m slide.
+    held = refine(m, q, FPS, options=replace(QUIET, slide_lying_rel=None))
+    assert held.contacts.hold[held.contacts.pin].all()
+    pos = Sweep(m, threads=1)(held.qpos, jac=False).xpos[:, 1:]
+    assert np.abs(pos - ref).max() > 0.05
+    # A group longer than the worm's is not lying: held.
+    long = refine(m, q, FPS, options=replace(QUIET, slide_lying_rel=1.0))
+    assert long.contacts.hold[long.contacts.pin].all()
+    with pytest.raises(InputError, match="slide_lying_rel"):
+        RefineOptions(slide_lying_rel=0.0)
 
 
 def test_contacts_of_an_input_sunk_deep_are_detected_on_its_tracks():
