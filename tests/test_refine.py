@@ -611,6 +611,12 @@ def test_cli_refines_a_qpos_file_and_never_overwrites(tmp_path):
     assert doc["options"]["closeness_rel"] == 0.05
     assert doc["options"]["smooth_closeness_rel"] is None
     assert doc["report_after"]["penetration_max_mm"] < 0.1
+    # --hold-slides: every phase held, the slide tests off, recorded in the report.
+    assert doc["options"]["slide_from_tracks"] is True
+    assert main([*args, "--hold-slides"]) == 0
+    doc = json.loads(rep.read_text())
+    assert doc["options"]["slide_from_tracks"] is False
+    assert doc["options"]["slide_lying_rel"] is None
     # --plot: the before/after series as a PNG; a plot path that is the input, or not
     # an image, is refused before anything is written.
     png = tmp_path / "cmp.png"

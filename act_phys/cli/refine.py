@@ -85,6 +85,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="bodies that touch the ground (default: contact sites / foot names)",
     )
     p.add_argument("--no-contacts", action="store_true", help="no contact schedule")
+    p.add_argument(
+        "--hold-slides",
+        action="store_true",
+        help="hold every contact phase still, also those the tracks show sliding or, "
+        "without tracks, those of a character lying on the floor (a snake's belly)",
+    )
     p.add_argument("--no-self-collision", action="store_true", help="skip self-collision")
     p.add_argument("--iterations", type=int, help="Gauss–Newton iterations per window")
     p.add_argument(
@@ -180,6 +186,8 @@ def run(args: argparse.Namespace) -> int:
     opt = make(
         floor=_floor(args.floor),
         contacts=not args.no_contacts,
+        slide_from_tracks=not args.hold_slides,
+        slide_lying_rel=None if args.hold_slides else RefineOptions().slide_lying_rel,
         self_collision=not args.no_self_collision,
         window=args.window or None,
         overlap=args.overlap,
