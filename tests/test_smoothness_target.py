@@ -283,4 +283,15 @@ def test_a_refinement_left_violated_is_redone_without_the_target(monkeypatch):
     kept = refine(m, q, FPS, options=opts)
     assert "smooth_relative_dropped" not in kept.solver
     assert "smoothness target" not in _table(kept)
+    assert "left violated" not in _table(kept)
     assert not np.array_equal(kept.qpos, plain.qpos)
+
+    # Violated either way: the result is returned, and the summary names the constraint.
+    def always(problem, start, opt, progress):
+        sol = real(problem, start, opt, progress)
+        return replace(sol, violation={**sol.violation, "floor": 0.05})
+
+    monkeypatch.setattr(R, "_solve", always)
+    left = refine(m, q, FPS, options=replace(opts, reports=True))
+    assert left.violation_after["floor"] == 0.05
+    assert "constraints left violated (largest, m or rad): floor 0.05" in _table(left)

@@ -103,6 +103,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+#: A constraint violated by more than this after refine (m or rad) is named in the
+#: summary: a solve that stalls returns its last iterate, and says so only there.
+VIOLATION_SHOWN = 1e-4
+
+
 def _same(a: Path | None, b: Path) -> bool:
     if a is None:
         return False
@@ -144,6 +149,12 @@ def _table(result: Any) -> str:
             else ""
         )
     )
+    left = {k: v for k, v in result.violation_after.items() if v > VIOLATION_SHOWN}
+    if left:
+        lines.append(
+            "constraints left violated (largest, m or rad): "
+            + ", ".join(f"{k} {v:.4g}" for k, v in sorted(left.items(), key=lambda kv: -kv[1]))
+        )
     return "\n".join(lines)
 
 
