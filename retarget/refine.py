@@ -215,10 +215,10 @@ class RefineOptions:
         moves by sliding: its phases whose planted point slides in the input itself
         (the same test) are not held (:func:`slides_from_input`); a character on limb
         ends has every phase held, its slides being artifacts. None: every phase
-        held; ``redetect_depth_rel`` (fraction of scale, None: never): with tracks, an
-        input whose geometry sinks deeper than this below the floor has its contacts
-        detected on a first pass that follows the tracks without contacts, not on the
-        input itself.
+        held; ``redetect_depth_rel`` (fraction of scale, None: never): an input whose
+        geometry sinks deeper than this below the floor has its contacts detected on a
+        first pass without contacts (that follows the tracks, when there are any), not
+        on the input itself.
     Solver
         ``optimize_slides``: the slide joints ``mjcf.build`` adds (``<body>_tx/_ty/_tz``)
         carry a character's animated bone translations (squash and stretch); by default
@@ -1150,7 +1150,6 @@ def refine(
     geometry = info["geometry"]
     if (
         contacts is None
-        and tracks is not None
         and schedule is not None
         and len(schedule.bodies)
         and opt.redetect_depth_rel is not None
@@ -1159,14 +1158,17 @@ def refine(
         # An input sunk far into the floor (a limb driven through it) makes detection
         # plant whatever lies lowest where it lies: those phases fight the tracks and
         # the solve fails (spider selfpen: 90 mm off its tracks). Detect on a first
-        # pass that follows the tracks without contacts instead.
+        # pass that follows the tracks without contacts instead. Without tracks too:
+        # the first pass is then the floor, the joint ranges and the smoothness (the
+        # benchmark's fox jitter without tracks: 12.2 mm left in the floor and 45.6 mm
+        # from the ground truth, against 0.3 and 34.1 mm).
         low = geometry.lowest(_frames_at(model, problem.qpos))
         if float(info["floor"]) - float(low.min()) > opt.redetect_depth_rel * info["scale"]:
             first = refine(
                 model,
                 qpos,
                 fps,
-                **{**inputs, "skin": info["skin"], "contacts": False},
+                **{**inputs, "skin": info.get("skin", skin), "contacts": False},
                 init=init,
                 options=replace(opt, reports=False, self_collision=False, progress=False),
             )
@@ -1193,7 +1195,7 @@ def refine(
         rel = opt.slide_travel_rel
         schedule = slides_from_input(
             model,
-            problem.qpos,
+            contact_ref,
             schedule,
             fps,
             CheckOptions().skate_speed_rel * float(info["scale"]),

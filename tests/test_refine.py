@@ -442,7 +442,7 @@ def test_without_tracks_a_body_lying_on_the_floor_keeps_its_slide():
         RefineOptions(slide_lying_rel=0.0)
 
 
-def test_contacts_of_an_input_sunk_deep_are_detected_on_its_tracks():
+def test_contacts_of_an_input_sunk_deep_are_detected_on_a_first_pass():
     m = biped()
     T = 20
     still = standing(T)
@@ -461,6 +461,14 @@ def test_contacts_of_an_input_sunk_deep_are_detected_on_its_tracks():
     off = RefineOptions(reports=False, window=None, redetect_depth_rel=None)
     res = refine(m, sunk, FPS, tracks=tracks, skin=skin, options=off)
     assert res.solver["contacts_redetected"] is False
+    # Without tracks the first pass is the floor and the smoothness alone: it lifts
+    # the body out, and both feet are planted on the floor from there.
+    res = refine(m, sunk, FPS, options=QUIET)
+    assert res.solver["contacts_redetected"] is True
+    assert _lowest(m, res.qpos) >= -1e-4
+    assert res.contacts.pin.any(axis=1).all() and res.contacts.hold.any(axis=1).all()
+    fr = Sweep(m, threads=1)(res.qpos, jac=False)
+    assert np.abs(fr.xpos[:, 1:] - ref.xpos[:, 1:]).max() < 2e-3  # standing again
 
 
 def test_windows_agree_with_one_window():
