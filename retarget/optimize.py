@@ -54,7 +54,9 @@ Step acceptance
     merit, or — a filter, since far from feasibility the merit is ruled by multipliers
     still being found — when it lowers the infeasibility (Σ of squared violations) by
     10 % while raising the objective by at most 10 % (+1); backtracking halves it up to
-    ``max_backtracks`` times, after which the solve stops as ``"stalled"``.
+    ``max_backtracks`` times. A step that still fails is computed once more with the
+    rows violated at the linearisation in the working set
+    (``SolverOptions.retry_violated``), after which the solve stops as ``"stalled"``.
     ``Solution.history`` records both quantities before and after every step.
 
 Failure (non-finite values, a Hessian that stays indefinite after damping) raises
@@ -1027,6 +1029,16 @@ class SolverOptions:
     max_step : largest tangent step per iteration (rad, or m for translations); a longer
         step is scaled down before the line search (the linearisation does not hold
         that far).
+    retry_violated : a step that fails its line search while a row is violated by
+        more than ``ctol`` is computed once more, from the same iterate, with the
+        inequality rows violated there in the working set, before the solve stops as
+        stalled. Left out, their AL curvature is missing
+        from the majoriser ``M`` (it bounds the AL Hessian only over the working set),
+        and the step need not be a descent direction: the raw snake clip without tracks
+        stalled at its first iteration with 13 mm in the floor (0.4 mm with the retry).
+        On the benchmark with tracks it changes 13 of 40 rows (MPJPE lower on 9, higher
+        by at most 0.11 mm on the others; snake ``limit`` 4.30 → 3.03 mm) and leaves
+        less in the floor (horse clean 0.37 → 0.03 mm).
     damping : Levenberg damping relative to the mean diagonal of the Hessian.
     threads : MuJoCo sweep threads (None: up to 2).
     """
@@ -1045,6 +1057,7 @@ class SolverOptions:
     expand_tol: float = 0.5
     warm_multipliers: bool = False
     max_step: float = 0.5
+    retry_violated: bool = True
     damping: float = 1e-9
     threads: int | None = None
 
@@ -1497,41 +1510,57 @@ class _Solver:
             self._check_finite(f, groups)
             if iterations > self.o.max_iterations and self._violation(groups, None) < self.o.ctol:
                 break  # polishing is only for constraints still violated
-            merit0 = self.merit(f, groups, None)
             viol0 = self._violation(groups, None)
-            delta, info = self.step(fr, groups, ne)
-            # multipliers changed: merit of the current iterate at the new multipliers
-            merit0 = self.merit(f, groups, None)
-            h0 = self._infeasibility(groups, None)
-            big = float(np.max(np.abs(delta), initial=0.0))
-            if big > self.o.max_step:
-                delta = delta * (self.o.max_step / big)
-                big = self.o.max_step
-            t0 = time.perf_counter()
-            alpha = 1.0
-            accepted = False
-            for _ in range(self.o.max_backtracks + 1):
-                q_try = self.project(self.tan.integrate(q, alpha * delta))
-                fr_try = self.frames(q_try, jac=False)
-                f_try = float(sum(t.value(fr_try) for t in self.p.terms))
-                merit1 = self.merit(f_try, groups, fr_try)
-                h_try = self._infeasibility(groups, fr_try)
-                # Accept a lower merit, or (a filter) markedly less infeasibility without
-                # a markedly higher objective: far from feasibility the merit is ruled
-                # by multipliers that are still being found. Not near feasibility (no
-                # row violated by more than ctol): there the filter would trade real
-                # objective for violations already within tolerance.
-                if np.isfinite(merit1) and (
-                    merit1 <= merit0
-                    or (
-                        h0 > self.o.ctol**2
-                        and h_try <= 0.9 * h0
-                        and f_try <= f + 0.1 * abs(f) + 1.0
-                    )
-                ):
-                    accepted = True
+            for attempt in range(2 if self.o.retry_violated else 1):
+                if attempt:
+                    # The step failed with a row violated beyond ctol: once more with
+                    # the violated rows in the working set (SolverOptions.retry_violated).
+                    # At a feasible point a failed step is the end: nothing to retry.
+                    if viol0 <= self.o.ctol:
+                        break
+                    # Linearised anew: step() added the working set's curvature into ne.
+                    ne, f, groups = self.linearize(fr)
+                    assert ne is not None
+                    for g in groups:
+                        if not g.con.equality and len(g.rows):
+                            g.work |= g.rows.value < 0.0
+                    self.counts["retries"] = self.counts.get("retries", 0) + 1
+                merit0 = self.merit(f, groups, None)
+                delta, info = self.step(fr, groups, ne)
+                # multipliers changed: merit of the current iterate at the new multipliers
+                merit0 = self.merit(f, groups, None)
+                h0 = self._infeasibility(groups, None)
+                big = float(np.max(np.abs(delta), initial=0.0))
+                if big > self.o.max_step:
+                    delta = delta * (self.o.max_step / big)
+                    big = self.o.max_step
+                t0 = time.perf_counter()
+                alpha = 1.0
+                accepted = False
+                for _ in range(self.o.max_backtracks + 1):
+                    q_try = self.project(self.tan.integrate(q, alpha * delta))
+                    fr_try = self.frames(q_try, jac=False)
+                    f_try = float(sum(t.value(fr_try) for t in self.p.terms))
+                    merit1 = self.merit(f_try, groups, fr_try)
+                    h_try = self._infeasibility(groups, fr_try)
+                    # Accept a lower merit, or (a filter) markedly less infeasibility without
+                    # a markedly higher objective: far from feasibility the merit is ruled
+                    # by multipliers that are still being found. Not near feasibility (no
+                    # row violated by more than ctol): there the filter would trade real
+                    # objective for violations already within tolerance.
+                    if np.isfinite(merit1) and (
+                        merit1 <= merit0
+                        or (
+                            h0 > self.o.ctol**2
+                            and h_try <= 0.9 * h0
+                            and f_try <= f + 0.1 * abs(f) + 1.0
+                        )
+                    ):
+                        accepted = True
+                        break
+                    alpha *= 0.5
+                if accepted:
                     break
-                alpha *= 0.5
             self.timing["line_search"] += time.perf_counter() - t0
             for i, g in enumerate(groups):
                 self.mult.set(i, g.rows.ids, g.lam)

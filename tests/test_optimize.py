@@ -580,3 +580,30 @@ def test_a_solve_still_violated_after_restoration_is_redone_with_plainer_terms(m
         else:
             assert "relaxations" not in sol.stats
             assert O._worst(full, sol) == pytest.approx(O._worst(full, restored))
+
+
+def test_a_failed_step_is_retried_with_the_violated_rows_in_the_working_set():
+    # The bundled snake's side-winding clip, refined without tracks: its tail tip dips
+    # 47 mm into the floor. Its first step, with those floor rows outside the working
+    # set (so their curvature is missing from the majoriser), fails the line search,
+    # and without the retry the solve stops there with 13 mm left in the floor.
+    from pathlib import Path
+
+    import act_phys
+    import mjcf
+    from retarget.refine import RefineOptions, refine
+
+    data = Path(__file__).resolve().parents[1] / "examples" / "data"
+    asset = act_phys.load_asset(data / "snake-animations.glb")
+    built = mjcf.build(asset.skeleton, asset, tuple(asset.clips.values()))
+    clip = asset.clip("Side winding")
+    q = built.joint_map.to_qpos(clip)
+    opts = RefineOptions(reports=False)
+    off = refine(
+        built.model, q, clip.fps, options=replace(opts, solver=SolverOptions(retry_violated=False))
+    )
+    assert off.solver["status"] == "stalled" and off.solver["iterations"] == 1
+    assert off.violation_after["floor"] > 0.01
+    res = refine(built.model, q, clip.fps, options=opts)
+    assert res.solver["retries"] >= 1
+    assert res.violation_after["floor"] < 1e-3
