@@ -1036,9 +1036,11 @@ class SolverOptions:
         from the majoriser ``M`` (it bounds the AL Hessian only over the working set),
         and the step need not be a descent direction: the raw snake clip without tracks
         stalled at its first iteration with 13 mm in the floor (0.4 mm with the retry).
-        On the benchmark with tracks it changes 13 of 40 rows (MPJPE lower on 9, higher
-        by at most 0.11 mm on the others; snake ``limit`` 4.30 → 3.03 mm) and leaves
-        less in the floor (horse clean 0.37 → 0.03 mm).
+        On the benchmark it changes 3 of the 40 rows with tracks (snake ``limit`` 4.30 →
+        3.11 mm; bird ``limit`` 2.53 → 5.77 mm, 1.23 mm left in the floor against 0.68)
+        and 6 without (five lower; snake ``jitter`` 41.67 → 36.64 mm, 20.8 → 7.4 mm in
+        the floor). Retrying at every failed step, feasible or not, changed 13 rows
+        with tracks, but moved the solve off an IPOPT optimum it should stay at.
     damping : Levenberg damping relative to the mean diagonal of the Hessian.
     threads : MuJoCo sweep threads (None: up to 2).
     """
