@@ -1490,6 +1490,36 @@ class _Solver:
         return delta, info
 
     # ----------------------------------------------------------------- main loop
+    def _line_search(
+        self, q: Array, delta: Array, f: float, merit0: float, h0: float, groups: list[_Group]
+    ) -> tuple[bool, float, Array, float, float, float]:
+        """Backtracking along ``delta`` from ``q`` (objective ``f``, merit ``merit0``,
+        infeasibility ``h0``): (accepted, step length, iterate, merit, objective and
+        infeasibility there) of the last step tried."""
+        t0 = time.perf_counter()
+        alpha = 1.0
+        accepted = False
+        for _ in range(self.o.max_backtracks + 1):
+            q_try = self.project(self.tan.integrate(q, alpha * delta))
+            fr_try = self.frames(q_try, jac=False)
+            f_try = float(sum(t.value(fr_try) for t in self.p.terms))
+            merit1 = self.merit(f_try, groups, fr_try)
+            h_try = self._infeasibility(groups, fr_try)
+            # Accept a lower merit, or (a filter) markedly less infeasibility without a
+            # markedly higher objective: far from feasibility the merit is ruled by
+            # multipliers that are still being found. Not near feasibility (no row
+            # violated by more than ctol): there the filter would trade real objective
+            # for violations already within tolerance.
+            if np.isfinite(merit1) and (
+                merit1 <= merit0
+                or (h0 > self.o.ctol**2 and h_try <= 0.9 * h0 and f_try <= f + 0.1 * abs(f) + 1.0)
+            ):
+                accepted = True
+                break
+            alpha *= 0.5
+        self.timing["line_search"] += time.perf_counter() - t0
+        return accepted, alpha, q_try, merit1, f_try, h_try
+
     def run(self, init: Array | None) -> Solution:
         t_start = time.perf_counter()
         q = self.p.qpos if init is None else np.asarray(init, dtype=np.float64)
@@ -1513,13 +1543,12 @@ class _Solver:
             if iterations > self.o.max_iterations and self._violation(groups, None) < self.o.ctol:
                 break  # polishing is only for constraints still violated
             viol0 = self._violation(groups, None)
-            for attempt in range(2 if self.o.retry_violated else 1):
+            # A failed step is computed once more while a row is violated beyond ctol,
+            # with the violated rows in the working set (SolverOptions.retry_violated);
+            # at a feasible point a failed step is the end.
+            retry = self.o.retry_violated and viol0 > self.o.ctol
+            for attempt in range(2 if retry else 1):
                 if attempt:
-                    # The step failed with a row violated beyond ctol: once more with
-                    # the violated rows in the working set (SolverOptions.retry_violated).
-                    # At a feasible point a failed step is the end: nothing to retry.
-                    if viol0 <= self.o.ctol:
-                        break
                     # Linearised anew: step() added the working set's curvature into ne.
                     ne, f, groups = self.linearize(fr)
                     assert ne is not None
@@ -1527,7 +1556,6 @@ class _Solver:
                         if not g.con.equality and len(g.rows):
                             g.work |= g.rows.value < 0.0
                     self.counts["retries"] = self.counts.get("retries", 0) + 1
-                merit0 = self.merit(f, groups, None)
                 delta, info = self.step(fr, groups, ne)
                 # multipliers changed: merit of the current iterate at the new multipliers
                 merit0 = self.merit(f, groups, None)
@@ -1536,34 +1564,11 @@ class _Solver:
                 if big > self.o.max_step:
                     delta = delta * (self.o.max_step / big)
                     big = self.o.max_step
-                t0 = time.perf_counter()
-                alpha = 1.0
-                accepted = False
-                for _ in range(self.o.max_backtracks + 1):
-                    q_try = self.project(self.tan.integrate(q, alpha * delta))
-                    fr_try = self.frames(q_try, jac=False)
-                    f_try = float(sum(t.value(fr_try) for t in self.p.terms))
-                    merit1 = self.merit(f_try, groups, fr_try)
-                    h_try = self._infeasibility(groups, fr_try)
-                    # Accept a lower merit, or (a filter) markedly less infeasibility without
-                    # a markedly higher objective: far from feasibility the merit is ruled
-                    # by multipliers that are still being found. Not near feasibility (no
-                    # row violated by more than ctol): there the filter would trade real
-                    # objective for violations already within tolerance.
-                    if np.isfinite(merit1) and (
-                        merit1 <= merit0
-                        or (
-                            h0 > self.o.ctol**2
-                            and h_try <= 0.9 * h0
-                            and f_try <= f + 0.1 * abs(f) + 1.0
-                        )
-                    ):
-                        accepted = True
-                        break
-                    alpha *= 0.5
+                accepted, alpha, q_try, merit1, f_try, h_try = self._line_search(
+                    q, delta, f, merit0, h0, groups
+                )
                 if accepted:
                     break
-            self.timing["line_search"] += time.perf_counter() - t0
             for i, g in enumerate(groups):
                 self.mult.set(i, g.rows.ids, g.lam)
             rec = {

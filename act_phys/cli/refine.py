@@ -197,8 +197,8 @@ def run(args: argparse.Namespace) -> int:
     opt = make(
         floor=_floor(args.floor),
         contacts=not args.no_contacts,
-        slide_from_tracks=not args.hold_slides,
-        slide_lying_rel=None if args.hold_slides else RefineOptions().slide_lying_rel,
+        # Every phase held: neither the tracks' nor the input's slides are kept.
+        **({"slide_from_tracks": False, "slide_lying_rel": None} if args.hold_slides else {}),
         self_collision=not args.no_self_collision,
         window=args.window or None,
         overlap=args.overlap,
