@@ -17,12 +17,18 @@ On a machine with two cores the windows are split into two contiguous chains sol
 at the same time in threads (NumPy, LAPACK and MuJoCo release the GIL in the dense
 work). The second chain's first window starts from the input, as the clip's first
 does, and is blended with the first chain's last window over their overlap like any
-other seam; each chain's solution satisfies the constraints on its frames, and so
-does their blend to the constraints' tolerance.
+other seam.
+
+Each window's solution satisfies the constraints on its frames, but a blend of two
+need not: where they settled the floor or a contact differently, the poses between
+them can put a foot into the floor. A seam whose stitched frames violate a constraint
+beyond the solver's ``ctol`` is solved once more (:func:`repair_seams`), in a window
+centred on it whose first and last ``boundary`` frames are held.
 """
 
 from __future__ import annotations
 
+import itertools
 import os
 import threading
 import time
@@ -43,9 +49,10 @@ from retarget.optimize import (
     Tangent,
     blas_threads,
     solve,
+    worst_violation,
 )
 
-__all__ = ["blend_weights", "chains", "solve_windows", "window_bounds"]
+__all__ = ["blend_weights", "chains", "repair_seams", "solve_windows", "window_bounds"]
 
 Array = NDArray[np.float64]
 
@@ -208,6 +215,7 @@ def solve_windows(
                 results = [f.result() for f in futs]
     tan = Tangent(problem.model)
     sols: list[Solution] = []
+    seams: list[tuple[int, int]] = []  # blended frames [lo, hi) of every seam
     prev_end = 0
     for (qc, bs), (chain_sols, _) in zip(jobs, results, strict=True):
         a, e = bs[0][0], bs[-1][1]
@@ -216,8 +224,12 @@ def solve_windows(
         else:
             _blend_into(tan, q, a, prev_end, qc[a:prev_end])
             q[prev_end:e] = qc[prev_end:e]
+            seams.append((a, prev_end))
+        seams.extend((s + boundary, p) for (_, p), (s, _) in itertools.pairwise(bs))
         prev_end = e
         sols.extend(chain_sols)
+    repairs = repair_seams(problem, q, sorted(seams), window, boundary, opts)
+    sols.extend(repairs)
     stats: dict[str, float] = {}
     history: list[dict[str, float]] = []
     for i, sol in enumerate(sols):
@@ -230,6 +242,7 @@ def solve_windows(
     objective, violation = evaluate(problem, q)
     stats["windows"] = float(len(bounds))
     stats["chains"] = float(len(groups))
+    stats["seam_repairs"] = float(len(repairs))
     stats["frames"] = float(T)
     stats["seconds"] = time.perf_counter() - t_start
     statuses = [s.status for s in sols]
@@ -240,6 +253,48 @@ def solve_windows(
     )
     iterations = int(sum(s.iterations for s in sols))
     return Solution(q, status, iterations, objective, violation, history, stats)
+
+
+def repair_seams(
+    problem: Problem,
+    q: Array,
+    seams: list[tuple[int, int]],
+    window: int,
+    boundary: int,
+    options: SolverOptions,
+) -> list[Solution]:
+    """Solve again, in place on ``q``, a window around each seam whose blend violates a
+    constraint by more than ``options.ctol``; returns the repair solves kept.
+
+    Two solutions that each meet the constraints need not meet them where they are
+    blended: the second chain's first window starts from the input, and where it
+    settled a contact or the floor otherwise than the first chain did, the blend of
+    the two poses can put a foot into the floor (the bird's ``limit`` row: 3.0 mm at
+    the seam, 0.2 mm in either window). The repair window is ``window`` frames centred
+    on the seam, starting from the stitched clip, with its first and last
+    ``boundary`` frames held (they lie in one chain's solution), so it joins both
+    sides as any window joins its neighbour; it is kept if it lowers the violation.
+    """
+    kept: list[Solution] = []
+    T = problem.num_frames
+    for lo, hi in seams:
+        pad = max(boundary, (window - (hi - lo)) // 2)
+        a, e = max(0, lo - pad), min(T, hi + pad)
+        sub = problem.slice(a, e, qpos=problem.qpos[a:e])
+        before = worst_violation(sub, evaluate(sub, q[a:e])[1])
+        if before <= options.ctol:
+            continue
+        fixed = problem.fixed[a:e].copy()  # type: ignore[index]
+        if a > 0:
+            fixed[:boundary] = True
+        if e < T:
+            fixed[len(fixed) - boundary :] = True
+        sub = problem.slice(a, e, qpos=problem.qpos[a:e], fixed=fixed)
+        sol = solve(sub, q[a:e], options)
+        if worst_violation(sub, sol.violation) < before:
+            q[a:e] = sol.qpos
+            kept.append(sol)
+    return kept
 
 
 def evaluate(problem: Problem, qpos: ArrayLike) -> tuple[dict[str, float], dict[str, float]]:

@@ -39,6 +39,7 @@ from retarget.optimize import (
     jl_inv,
     jr_inv,
     solve,
+    worst_violation,
 )
 from retarget.terms import (
     BlendedPoints,
@@ -49,7 +50,7 @@ from retarget.terms import (
     huber,
     smoothness_sigma,
 )
-from retarget.windows import blend_weights, chains, window_bounds
+from retarget.windows import blend_weights, chains, evaluate, repair_seams, window_bounds
 
 RNG = np.random.default_rng(0)
 
@@ -397,6 +398,41 @@ def test_chains_partition_the_windows():
             assert len(cs) == min(n, k)
             assert [i for c in cs for i in c] == list(range(n))
             assert max(len(c) for c in cs) - min(len(c) for c in cs) <= 1
+
+
+def test_a_seam_whose_blend_violates_a_constraint_is_solved_again():
+    # Two windows that each meet the floor can meet it otherwise, and their blend then
+    # need not (the bird's limit row: 3.0 mm in the floor at the seam of its two
+    # chains, 0.2 mm in either). Injected: a solved clip sunk 6 mm over a seam's 8
+    # blended frames. The repair window around it lifts them out; the frames held at
+    # its ends and every frame outside it stay as they were to the bit.
+    from retarget.refine import RefineOptions, build_problem
+
+    m = biped()
+    T = 60
+    q = standing(T)
+    q[:, 2] -= 0.02 * np.sin(np.linspace(0, np.pi, T))  # sinks in and out
+    problem, _ = build_problem(m, q, 30.0, options=RefineOptions(reports=False, window=None))
+    o = SolverOptions()
+    good = solve(problem, None, o).qpos
+    assert worst_violation(problem, evaluate(problem, good)[1]) <= o.ctol
+    lo, hi, window, boundary = 26, 34, 24, 2
+    bad = good.copy()
+    bad[lo:hi, 2] -= 0.006
+    before = worst_violation(problem, evaluate(problem, bad)[1])
+    assert before > 5.0  # tolerance units
+    fixed = bad.copy()
+    kept = repair_seams(problem, fixed, [(lo, hi)], window, boundary, o)
+    assert len(kept) == 1
+    assert worst_violation(problem, evaluate(problem, fixed)[1]) <= o.ctol
+    a, e = lo - 8, hi + 8  # the repair window: 24 frames centred on the seam
+    assert np.array_equal(fixed[: a + boundary], bad[: a + boundary])
+    assert np.array_equal(fixed[e - boundary :], bad[e - boundary :])
+    assert np.abs(fixed[lo:hi, 2] - good[lo:hi, 2]).max() < 1e-4  # m, back where it was
+    # A seam that meets the constraints is not solved again.
+    same = good.copy()
+    assert repair_seams(problem, same, [(lo, hi)], window, boundary, o) == []
+    assert np.array_equal(same, good)
 
 
 def test_blas_limit_is_restored_after_overlapping_solves():
