@@ -278,12 +278,14 @@ def repair_seams(
     kept: list[Solution] = []
     T = problem.num_frames
     for lo, hi in seams:
+        # Tested on the blended frames alone: the others are one window's solution.
+        blend = problem.slice(lo, hi)
+        if worst_violation(blend, _violation(blend, q[lo:hi])) <= options.ctol:
+            continue
         pad = max(boundary, (window - (hi - lo)) // 2)
         a, e = max(0, lo - pad), min(T, hi + pad)
-        sub = problem.slice(a, e, qpos=problem.qpos[a:e])
-        before = worst_violation(sub, evaluate(sub, q[a:e])[1])
-        if before <= options.ctol:
-            continue
+        around = problem.slice(a, e)
+        before = worst_violation(around, _violation(around, q[a:e]))
         fixed = problem.fixed[a:e].copy()  # type: ignore[index]
         if a > 0:
             fixed[:boundary] = True
@@ -295,6 +297,16 @@ def repair_seams(
             q[a:e] = sol.qpos
             kept.append(sol)
     return kept
+
+
+def _violation(problem: Problem, qpos: Array) -> dict[str, float]:
+    """Constraint violations (m, rad) of ``problem`` at ``qpos`` (no objective terms)."""
+    sw = Sweep(problem.model, threads=1)
+    try:
+        fr = sw(qpos, jac=True)
+    finally:
+        sw.close()
+    return {c.name: c.violation(fr) for c in problem.constraints}
 
 
 def evaluate(problem: Problem, qpos: ArrayLike) -> tuple[dict[str, float], dict[str, float]]:
