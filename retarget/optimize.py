@@ -1037,10 +1037,12 @@ class SolverOptions:
         and the step need not be a descent direction: the raw snake clip without tracks
         stalled at its first iteration with 13 mm in the floor (0.4 mm with the retry).
         On the benchmark it changes 3 of the 40 rows with tracks (snake ``limit`` 4.30 →
-        3.11 mm; bird ``limit`` 2.53 → 5.77 mm, 1.23 mm left in the floor against 0.68)
-        and 6 without (five lower; snake ``jitter`` 41.67 → 36.64 mm, 20.8 → 7.4 mm in
-        the floor). Retrying at every failed step, feasible or not, changed 13 rows
-        with tracks, but moved the solve off an IPOPT optimum it should stay at.
+        3.11 mm; bird ``limit`` 2.53 → 5.77 mm, whose two chains then met the floor
+        differently and left their blend 3 mm in it, 2.30 mm since
+        :func:`retarget.windows.repair_seams`) and 6 without (five lower; snake
+        ``jitter`` 41.67 → 36.64 mm, 20.8 → 7.4 mm in the floor). Retrying at every
+        failed step, feasible or not, changed 13 rows with tracks, but moved the solve
+        off an IPOPT optimum it should stay at.
     damping : Levenberg damping relative to the mean diagonal of the Hessian.
     threads : MuJoCo sweep threads (None: up to 2).
     """
