@@ -1013,7 +1013,13 @@ class SolverOptions:
         stops.
     xtol : largest step (rad, or m for translations) of a converged iteration.
     ctol : constraint violation in tolerance units that counts as met.
-    max_backtracks : step halvings before a step is given up.
+    max_backtracks : step halvings before a step is given up. 8: the shortest step
+        tried is 1/256 of the full one (at most ``max_step``/256). With 4 (1/16), the
+        benchmark's hardest inputs without tracks stalled where a shorter step still
+        lowered the merit: snake ``jitter`` left 3.15 mm in the floor (0.46 with 8),
+        fox ``jitter`` 34.13 → 30.90 mm MPJPE in 0.2× the time. With tracks one row
+        changed (snake ``limit`` 3.11 → 2.64 mm); the speed case takes the same
+        iterations. A halving costs one sweep and one merit, no linearisation.
     max_expansions : working-set expansions per iteration (each a low-rank update of the
         factorisation, or a re-factorisation when more than nv/4 rows join).
     expand_tol : violation (tolerance units) of a row outside the working set that makes
@@ -1056,7 +1062,7 @@ class SolverOptions:
     ftol: float = 1e-3
     xtol: float = 0.05
     ctol: float = 0.5
-    max_backtracks: int = 4
+    max_backtracks: int = 8
     max_expansions: int = 1
     expand_tol: float = 0.5
     warm_multipliers: bool = False

@@ -621,8 +621,9 @@ def test_a_solve_still_violated_after_restoration_is_redone_with_plainer_terms(m
 def test_a_failed_step_is_retried_with_the_violated_rows_in_the_working_set():
     # The bundled snake's side-winding clip, refined without tracks: its tail tip dips
     # 47 mm into the floor. Its first step, with those floor rows outside the working
-    # set (so their curvature is missing from the majoriser), fails the line search,
-    # and without the retry the solve stops there with 13 mm left in the floor.
+    # set (so their curvature is missing from the majoriser), fails the line search
+    # of 4 halvings, and without the retry the solve stops there with 13 mm left in
+    # the floor. (With the default 8 halvings a step 1/256 as long is found.)
     from pathlib import Path
 
     import act_phys
@@ -634,12 +635,19 @@ def test_a_failed_step_is_retried_with_the_violated_rows_in_the_working_set():
     built = mjcf.build(asset.skeleton, asset, tuple(asset.clips.values()))
     clip = asset.clip("Side winding")
     q = built.joint_map.to_qpos(clip)
-    opts = RefineOptions(reports=False)
+    opts = RefineOptions(reports=False, solver=SolverOptions(max_backtracks=4))
     off = refine(
-        built.model, q, clip.fps, options=replace(opts, solver=SolverOptions(retry_violated=False))
+        built.model,
+        q,
+        clip.fps,
+        options=replace(opts, solver=SolverOptions(max_backtracks=4, retry_violated=False)),
     )
     assert off.solver["status"] == "stalled" and off.solver["iterations"] == 1
     assert off.violation_after["floor"] > 0.01
     res = refine(built.model, q, clip.fps, options=opts)
     assert res.solver["retries"] >= 1
     assert res.violation_after["floor"] < 1e-3
+    # The default 8 halvings find a step here with the retry and without it.
+    for retry in (True, False):
+        o = RefineOptions(reports=False, solver=SolverOptions(retry_violated=retry))
+        assert refine(built.model, q, clip.fps, options=o).violation_after["floor"] < 1e-3
