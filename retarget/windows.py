@@ -161,10 +161,13 @@ def solve_windows(
     Returns
     -------
     Solution
-        ``stats`` sums the windows' timings; ``stats["windows"]`` is their count and
-        ``stats["chains"]`` the chains'; ``stats["seconds"]`` is wall time;
-        ``history`` concatenates the windows' histories (each record has its
-        ``window``); ``objective``/``violation`` are evaluated on the stitched clip.
+        ``stats`` sums the windows' timings (and the seam repairs');
+        ``stats["windows"]`` is their count, ``stats["chains"]`` the chains' and
+        ``stats["seam_repairs"]`` the seams solved again and kept
+        (:func:`repair_seams`); ``stats["seconds"]`` is wall time; ``history``
+        concatenates the windows' histories, then the repairs' (each record has its
+        ``window``: a repair's counts on from the last window's);
+        ``objective``/``violation`` are evaluated on the stitched clip.
     """
     T = problem.num_frames
     q = problem.qpos.copy() if init is None else np.array(init, dtype=np.float64)
