@@ -352,8 +352,10 @@ class RefineResult:
     solver : status, iterations, timings (s), counts, windows (``restorations``:
         windows whose solve stopped with a constraint violated and was continued,
         ``relaxations``: of those, solved again without the smoothness target,
-        :func:`retarget.optimize.solve`; ``smooth_relative_dropped``: the whole
-        refinement was redone without it, ``RefineOptions.smooth_relative``)
+        :func:`retarget.optimize.solve`; ``seam_repairs``: window seams whose blend
+        violated a constraint and were solved again, :func:`retarget.windows.repair_seams`;
+        ``smooth_relative_dropped``: the whole refinement was redone without it,
+        ``RefineOptions.smooth_relative``)
     contacts : the contact schedule used (None without contacts)
     report_before, report_after : :class:`act_phys.report.Report` or None
     floor : floor height used, m
