@@ -64,6 +64,8 @@ from retarget.constraints import (  # noqa: E402
     FloorConstraint,
     GeometryPoints,
     JointLimits,
+    PivotConstraint,
+    PivotPoints,
     SelfCollision,
     VelocityLimits,
 )
@@ -90,6 +92,8 @@ __all__ += [
     "JointLimits",
     "Keypoints",
     "OrientationTargets",
+    "PivotConstraint",
+    "PivotPoints",
     "PointTargets",
     "Problem",
     "RefineOptions",

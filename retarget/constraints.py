@@ -7,6 +7,9 @@
     horizontal position of the phase's contact point (a body-fixed point: the lowest
     point of the body at the middle of the phase) equals the phase's anchor, and the
     lowest geometry point of the body is at floor height.
+:class:`PivotConstraint`
+    While a phase holds its planted point at the floor, the planted body's other
+    geometry points stay a little above it: the planted point is the body's lowest.
 :class:`FloorConstraint`
     No geometry below the floor in any frame: every capsule end and sphere centre
     minus its radius, box corner and mesh hull vertex is at ``z >= floor``.
@@ -50,6 +53,8 @@ __all__ = [
     "FloorConstraint",
     "GeometryPoints",
     "JointLimits",
+    "PivotConstraint",
+    "PivotPoints",
     "SelfCollision",
     "VelocityLimits",
 ]
@@ -172,6 +177,24 @@ class ContactOptions:
         not planted. None plants every frame of a phase. 5 rather than 3: at 3 the
         fox's jittered paws lost their ends too, and that refinement took 2.5× as long
         (60 s, its windows at the iteration limit) for the same quality
+    pivot_lift_rel : while a phase holds its planted point at the floor and its body
+        turns about that point, every other geometry point of the body at least
+        ``pivot_lever_rel`` of scale from it stays this fraction of scale above it
+        (:class:`PivotConstraint`, :meth:`PivotPoints.select`). The body then does not
+        scrape its other end along the floor: the benchmark's dragged horse hoof turned
+        about one end of its sole while the other end, up to 1.5 mm lower, touched and
+        slid 2–7.5 mm/frame (skating by the checks' measure, which follows the lowest
+        point; the ground truth holds that end 0.7 mm up). 5e-4 (0.66 mm on the 1.33 m
+        horse) tilts its 31 mm sole by 1.2°. None: no such rows
+    pivot_lever_rel : the shortest distance (fraction of scale, 0.01) from the planted
+        point's own geometry point to a point held above it: nearer points would need a
+        steep tilt to clear a small lift, and turning about the planted point barely
+        moves them
+    pivot_speed_rel : how fast (fraction of scale per second, 0.025: 1.1 mm/frame on the
+        horse at 30 fps, a quarter of ``still_rel``) a point must move relative to the
+        planted one, in some frame of the phase in the input, for the phase's rows. A
+        body that does not turn may keep both ends on the floor (a flat foot standing
+        still), and a clean clip is left alone
     """
 
     height_rel: float = 0.03
@@ -182,6 +205,9 @@ class ContactOptions:
     fill_gaps: int = 1
     landing_factor: float | None = 3.0
     arrival_factor: float | None = 5.0
+    pivot_lift_rel: float | None = 5e-4
+    pivot_lever_rel: float = 0.01
+    pivot_speed_rel: float = 0.025
 
     def __post_init__(self) -> None:
         def number(name: str, low: float, strict: bool, optional: bool = False) -> None:
@@ -200,6 +226,9 @@ class ContactOptions:
         number("snap_rel", 0.0, False)
         number("landing_factor", 0.0, True, optional=True)
         number("arrival_factor", 0.0, True, optional=True)
+        number("pivot_lift_rel", 0.0, True, optional=True)
+        number("pivot_lever_rel", 0.0, True)
+        number("pivot_speed_rel", 0.0, False)
         for name, low in (("min_frames", 1), ("fill_gaps", 0)):
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < low:
@@ -691,6 +720,100 @@ def _clean_runs(col: NDArray[np.bool_], opt: ContactOptions) -> None:
             col[a:e] = False
 
 
+@dataclass(frozen=True, eq=False)
+class PivotPoints:
+    """Which geometry points :class:`PivotConstraint` holds above a planted point.
+
+    Attributes
+    ----------
+    frame : (P,) int
+    body : (P,) int, index into the contact schedule's bodies (the planted body)
+    point : (P,) int, index into the :class:`GeometryPoints` (a point of that body)
+    lift : m, how far above the planted point
+    """
+
+    frame: NDArray[np.int64]
+    body: NDArray[np.int64]
+    point: NDArray[np.int64]
+    lift: float
+
+    def __len__(self) -> int:
+        return int(self.frame.shape[0])
+
+    def slice(self, start: int, stop: int) -> PivotPoints:
+        k = (self.frame >= start) & (self.frame < stop)
+        return PivotPoints(self.frame[k] - start, self.body[k], self.point[k], self.lift)
+
+    def held(self, schedule: ContactSchedule) -> NDArray[np.bool_]:
+        """(P,) bool: the frames ``schedule`` still holds at the floor (a schedule whose
+        ``hold`` was changed since, by :meth:`ContactSchedule.with_hold`, lets some go)."""
+        s = schedule
+        return (s.hold & s.snap)[self.frame, self.body]  # type: ignore[operator]
+
+    @classmethod
+    def select(
+        cls,
+        schedule: ContactSchedule,
+        geometry: GeometryPoints,
+        fr: Frames,
+        *,
+        lift: float,
+        lever: float,
+        step: float,
+    ) -> PivotPoints:
+        """The points of the phases in which a body turns about its planted point.
+
+        In each held and snapped frame the planted point lies on the surface of one
+        (or more) of its body's geometry points (a capsule end's or a sphere's sphere, a
+        hull vertex); the body's other points whose centre is at least ``lever`` (m)
+        from every such point are candidates (a planted point on none, like a box's
+        flat face, has none). A candidate is held through a whole phase when, at
+        ``fr`` (the input), it moves relative to the planted point by at least ``step``
+        (m) between two frames of the phase: the body turns, and that point would slide
+        along the floor. Decided once, per phase, on the input: rows that came and went
+        with the iterate's speed made the problem's minima depend on the windows.
+        """
+        s, g = schedule, geometry
+        t, b = np.nonzero(s.hold & s.snap)  # type: ignore[operator]
+        out_t, out_b, out_c = [], [], []
+        for bi in np.unique(b):
+            tt = t[b == bi]
+            cand = np.flatnonzero(g.body == s.bodies[bi])
+            if len(cand) < 2:
+                continue
+            cen, rad = g.local[cand], g.radius[cand]
+            apart = np.linalg.norm(cen[:, None] - cen[None], axis=-1)  # (C, C)
+            # The planted point is constant over a phase: one test per distinct point.
+            pts, inv = np.unique(s.local[tt, bi], axis=0, return_inverse=True)
+            d = np.linalg.norm(pts[:, None] - cen[None], axis=-1)  # (U, C)
+            on = np.abs(d - rad[None]) <= 1e-6 * (1.0 + rad[None])
+            reach = np.where(on[:, :, None], apart[None], np.inf).min(axis=1)  # (U, C)
+            far = (reach >= lever) & on.any(axis=1)[:, None]
+            n, c = np.nonzero(far[inv.reshape(-1)])
+            out_t.append(tt[n])
+            out_b.append(np.full(len(n), bi))
+            out_c.append(cand[c])
+        if not out_t:
+            z = np.zeros(0, np.int64)
+            return cls(z, z, z, float(lift))
+        t, b, c = (np.concatenate(x).astype(np.int64) for x in (out_t, out_b, out_c))
+        k = s.phase[t, b]
+        rel = (
+            fr.points(t, g.body[c], g.local[c])[:, :2]
+            - fr.points(t, s.bodies[b], s.local[t, b])[:, :2]
+        )
+        o = np.lexsort((t, c, k))  # by phase, then point, then frame
+        t, b, c, k, rel = t[o], b[o], c[o], k[o], rel[o]
+        same = (k[1:] == k[:-1]) & (c[1:] == c[:-1])
+        moved = np.linalg.norm(np.diff(rel, axis=0), axis=1) / np.maximum(np.diff(t), 1)
+        moved = np.where(same, moved, 0.0)
+        group = np.concatenate(([0], np.cumsum(~same)))
+        most = np.zeros(int(group[-1]) + 1)
+        np.maximum.at(most, group[1:], moved)
+        keep = most[group] >= step
+        return cls(t[keep], b[keep], c[keep], float(lift))
+
+
 class ContactConstraint(Constraint):
     """Equalities of a contact schedule (see the module docstring).
 
@@ -700,21 +823,52 @@ class ContactConstraint(Constraint):
     geometry : GeometryPoints of (at least) the contact bodies; a contact body without
         geometry puts its contact point itself at floor height
     scale : tolerance unit, m
+    pivot : the points a :class:`PivotConstraint` (which goes with this one:
+        ``PivotConstraint(contact)``) holds above the planted point; they are not the
+        ones held at floor height
     """
 
     name = "contact"
     equality = True
 
     def __init__(
-        self, schedule: ContactSchedule, geometry: GeometryPoints, *, scale: float = 1e-3
+        self,
+        schedule: ContactSchedule,
+        geometry: GeometryPoints,
+        *,
+        scale: float = 1e-3,
+        pivot: PivotPoints | None = None,
     ) -> None:
         self.schedule = schedule
         self.geometry = geometry
         self.scale = float(scale)
+        self.pivot = pivot
         self._cand = [np.flatnonzero(geometry.body == b) for b in schedule.bodies]
 
     def slice(self, start: int, stop: int) -> ContactConstraint:
-        return ContactConstraint(self.schedule.slice(start, stop), self.geometry, scale=self.scale)
+        return ContactConstraint(
+            self.schedule.slice(start, stop),
+            self.geometry,
+            scale=self.scale,
+            pivot=None if self.pivot is None else self.pivot.slice(start, stop),
+        )
+
+    def with_geometry(self, geometry: GeometryPoints) -> ContactConstraint:
+        """The same schedule on other geometry points (a robot's collision geoms),
+        without pivot points (they index the old ones)."""
+        return ContactConstraint(self.schedule, geometry, scale=self.scale)
+
+    def pivot_rows(
+        self,
+    ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+        """(frame, schedule body, geometry point) of the pivot points whose frames the
+        schedule holds at the floor."""
+        p = self.pivot
+        if p is None or not len(p):
+            z = np.zeros(0, np.int64)
+            return z, z, z
+        k = p.held(self.schedule)
+        return p.frame[k], p.body[k], p.point[k]
 
     def _spec(self, fr: Frames) -> PointRowSpec:
         s = self.schedule
@@ -758,6 +912,12 @@ class ContactConstraint(Constraint):
         T = s.num_frames
         out_t, out_g, out_b, out_l, out_o = [], [], [], [], []
         low = g.lowest(fr) if len(g) else np.zeros((T, 0))
+        pt, _, pc = self.pivot_rows()
+        if len(pt):
+            # Points a pivot row holds above the planted point are not the ones at the
+            # floor: held there by this row they would push the planted point under it.
+            low = low.copy()
+            low[pt, pc] = np.inf
         # Held frames only: an equality on whichever point is lowest, without the
         # horizontal rows, lets that point flip between iterations (a sliding phase
         # keeps the floor inequality, and its tracks say its height).
@@ -801,6 +961,64 @@ class ContactConstraint(Constraint):
         ids = np.concatenate((base, base + 1, (zt * B + zg) * 3 + 2)).astype(np.int64)
         return Rows(
             ids, spec.frame, spec.values(fr), spec.body, spec.twist_vectors(fr), data=_Sel(spec)
+        )
+
+    def values(self, fr: Frames, rows: Rows) -> Array:
+        return rows.data.values(fr)
+
+
+class PivotConstraint(Constraint):
+    """A planted point is its body's lowest (:class:`Pivot`, ``ContactOptions.pivot_*``).
+
+    Rows (``>= 0``), in each frame a contact phase holds its planted point ``p`` at
+    the floor: ``z_c − r_c − z_p − lift`` for every other geometry point ``c`` of the
+    planted body at least ``lever`` from ``p``'s own, in the phases in which the body
+    turns about ``p`` (:meth:`PivotPoints.select`). A body turning about its planted
+    point then does not scrape another point along the floor, and the lowest point,
+    which the checks measure the slide of, is the planted one.
+
+    Parameters
+    ----------
+    contact : the ContactConstraint (with a pivot) whose schedule this goes with
+    """
+
+    name = "pivot"
+    equality = False
+
+    def __init__(self, contact: ContactConstraint) -> None:
+        if contact.pivot is None:
+            raise InputError("PivotConstraint needs a ContactConstraint with pivot points")
+        self.contact = contact
+        # A tolerance unit of a fifth of the lift: in the contact's unit (0.1 % of
+        # scale, twice the lift) a row short of the whole lift would count as met.
+        self.scale = min(contact.scale, 0.2 * contact.pivot.lift)
+
+    def slice(self, start: int, stop: int) -> PivotConstraint:
+        return PivotConstraint(self.contact.slice(start, stop))
+
+    def linearize(self, fr: Frames) -> Rows:
+        c = self.contact
+        s, g = c.schedule, c.geometry
+        t, b, k = c.pivot_rows()
+        n = len(t)
+        nrm = np.zeros((n, 3))
+        nrm[:, 2] = 1.0
+        spec = PointRowSpec(
+            t,
+            np.stack((g.body[k], s.bodies[b]), axis=1),
+            np.stack((g.local[k], s.local[t, b]), axis=1).reshape(n, 2, 3),
+            np.tile([1.0, -1.0], (n, 1)),
+            nrm,
+            -g.radius[k] - c.pivot.lift,  # type: ignore[union-attr]
+        )
+        ids = (t * len(s.bodies) + b) * max(len(g), 1) + k
+        return Rows(
+            ids.astype(np.int64),
+            t,
+            spec.values(fr),
+            spec.body,
+            spec.twist_vectors(fr),
+            data=_Sel(spec),
         )
 
     def values(self, fr: Frames, rows: Rows) -> Array:

@@ -117,6 +117,8 @@ from retarget.constraints import (
     FloorConstraint,
     GeometryPoints,
     JointLimits,
+    PivotConstraint,
+    PivotPoints,
     SelfCollision,
 )
 from retarget.kinematics import PointSet
@@ -604,7 +606,21 @@ def build_problem(
                 model, q, fps, floor=floor, scale=scale, options=opt.contact
             )
         if len(schedule.bodies):
-            cons.append(ContactConstraint(schedule, geometry, scale=tol))
+            lift = opt.contact.pivot_lift_rel
+            pivot = None
+            if lift is not None:
+                pivot = PivotPoints.select(
+                    schedule,
+                    geometry,
+                    Sweep(model, threads=1)(q, jac=False),
+                    lift=lift * scale,
+                    lever=opt.contact.pivot_lever_rel * scale,
+                    step=opt.contact.pivot_speed_rel * scale / fps,
+                )
+            contact = ContactConstraint(schedule, geometry, scale=tol, pivot=pivot)
+            cons.append(contact)
+            if pivot is not None and len(pivot):
+                cons.append(PivotConstraint(contact))
     info["contacts"] = schedule
     if opt.floor_constraint and len(geometry):
         cons.append(FloorConstraint(geometry, floor, scale=tol))
@@ -1015,12 +1031,18 @@ def _phase_slides(path: Array, tt: Array, speed: float, travel: float | None) ->
 
 def _with_schedule(problem: Problem, schedule: ContactSchedule) -> Problem:
     """``problem`` with its contact constraint on ``schedule``."""
-    cons = tuple(
-        ContactConstraint(schedule, c.geometry, scale=c.scale)
-        if isinstance(c, ContactConstraint)
-        else c
-        for c in problem.constraints
-    )
+    cons_l: list[Constraint] = []
+    contact: ContactConstraint | None = None
+    for c in problem.constraints:
+        if isinstance(c, ContactConstraint):
+            contact = ContactConstraint(schedule, c.geometry, scale=c.scale, pivot=c.pivot)
+            c = contact
+        elif isinstance(c, PivotConstraint):
+            if contact is None:  # the pivot rows follow their contact constraint
+                raise InputError("a PivotConstraint before its ContactConstraint")
+            c = PivotConstraint(contact)
+        cons_l.append(c)
+    cons = tuple(cons_l)
     return Problem(
         problem.model, problem.qpos, problem.fps, problem.terms, cons, frozen=problem.frozen
     )

@@ -814,6 +814,7 @@ def refine_robot(
         ContactConstraint,
         FloorConstraint,
         GeometryPoints,
+        PivotConstraint,
         VelocityLimits,
     )
     from retarget.optimize import Problem, SolverOptions
@@ -863,7 +864,9 @@ def refine_robot(
         if isinstance(c, FloorConstraint):
             c = FloorConstraint(geom, c.floor, scale=c.scale)
         elif isinstance(c, ContactConstraint):
-            c = ContactConstraint(c.schedule, geom, scale=c.scale)
+            c = c.with_geometry(geom)
+        elif isinstance(c, PivotConstraint):
+            continue  # its points index the model's geometry, not the collision geoms
         cons_l.append(c)
     cons = (*cons_l, VelocityLimits(model, vmax, problem.fps, scale=1e-3))
     prob = Problem(model, base.qpos, base.fps, base.terms, cons)
