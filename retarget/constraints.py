@@ -730,19 +730,31 @@ class PivotPoints:
     body : (P,) int, index into the contact schedule's bodies (the planted body)
     point : (P,) int, index into the :class:`GeometryPoints` (a point of that body)
     lift : m, how far above the planted point
+    lever, step : m and m per frame, the selection's parameters (:meth:`select`)
     """
 
     frame: NDArray[np.int64]
     body: NDArray[np.int64]
     point: NDArray[np.int64]
     lift: float
+    lever: float = 0.0
+    step: float = 0.0
 
     def __len__(self) -> int:
         return int(self.frame.shape[0])
 
     def slice(self, start: int, stop: int) -> PivotPoints:
         k = (self.frame >= start) & (self.frame < stop)
-        return PivotPoints(self.frame[k] - start, self.body[k], self.point[k], self.lift)
+        return replace(self, frame=self.frame[k] - start, body=self.body[k], point=self.point[k])
+
+    def reselect(
+        self, schedule: ContactSchedule, geometry: GeometryPoints, fr: Frames
+    ) -> PivotPoints:
+        """The same selection (:meth:`select`) for another schedule (its planted points
+        may have moved) on the frames ``fr``."""
+        return PivotPoints.select(
+            schedule, geometry, fr, lift=self.lift, lever=self.lever, step=self.step
+        )
 
     def held(self, schedule: ContactSchedule) -> NDArray[np.bool_]:
         """(P,) bool: the frames ``schedule`` still holds at the floor (a schedule whose
@@ -767,10 +779,11 @@ class PivotPoints:
         (or more) of its body's geometry points (a capsule end's or a sphere's sphere, a
         hull vertex); the body's other points whose centre is at least ``lever`` (m)
         from every such point are candidates (a planted point on none, like a box's
-        flat face, has none). A candidate is held through a whole phase when, at
-        ``fr`` (the input), it moves relative to the planted point by at least ``step``
-        (m) between two frames of the phase: the body turns, and that point would slide
-        along the floor. Decided once, per phase, on the input: rows that came and went
+        flat face, has none). A candidate is held in the frames in which, at ``fr``
+        (the input), it moves relative to the planted point by at least ``step`` (m)
+        per frame (the body turns, and that point would slide along the floor) and its
+        bottom is no more than ``4 lift`` below the planted point (further down, it is
+        what the body stands on). Decided once, on the input: rows that came and went
         with the iterate's speed made the problem's minima depend on the windows.
         """
         s, g = schedule, geometry
@@ -795,23 +808,27 @@ class PivotPoints:
             out_c.append(cand[c])
         if not out_t:
             z = np.zeros(0, np.int64)
-            return cls(z, z, z, float(lift))
+            return cls(z, z, z, float(lift), float(lever), float(step))
         t, b, c = (np.concatenate(x).astype(np.int64) for x in (out_t, out_b, out_c))
         k = s.phase[t, b]
-        rel = (
-            fr.points(t, g.body[c], g.local[c])[:, :2]
-            - fr.points(t, s.bodies[b], s.local[t, b])[:, :2]
-        )
+        xc = fr.points(t, g.body[c], g.local[c])
+        xp = fr.points(t, s.bodies[b], s.local[t, b])
+        rel = xc[:, :2] - xp[:, :2]
+        up = xc[:, 2] - g.radius[c] - xp[:, 2]  # the point's bottom over the planted point
         o = np.lexsort((t, c, k))  # by phase, then point, then frame
-        t, b, c, k, rel = t[o], b[o], c[o], k[o], rel[o]
+        t, b, c, k, rel, up = t[o], b[o], c[o], k[o], rel[o], up[o]
+        n = len(t)
         same = (k[1:] == k[:-1]) & (c[1:] == c[:-1])
-        moved = np.linalg.norm(np.diff(rel, axis=0), axis=1) / np.maximum(np.diff(t), 1)
-        moved = np.where(same, moved, 0.0)
-        group = np.concatenate(([0], np.cumsum(~same)))
-        most = np.zeros(int(group[-1]) + 1)
-        np.maximum.at(most, group[1:], moved)
-        keep = most[group] >= step
-        return cls(t[keep], b[keep], c[keep], float(lift))
+        # Each frame's motion relative to the planted point: central differences within
+        # a (phase, point) run, one-sided at its ends.
+        i = np.arange(n)
+        prev = np.where(np.concatenate(([False], same)), i - 1, i)
+        nxt = np.where(np.concatenate((same, [False])), i + 1, i)
+        moved = np.linalg.norm(rel[nxt] - rel[prev], axis=1) / np.maximum(t[nxt] - t[prev], 1)
+        # A point far lower than the planted one is what the body stands on (a hoof
+        # rolled onto its toe): lifting it would change the pose, not stop a scrape.
+        keep = (moved >= step) & (up >= -4.0 * lift)
+        return cls(t[keep], b[keep], c[keep], float(lift), float(lever), float(step))
 
 
 class ContactConstraint(Constraint):

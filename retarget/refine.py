@@ -619,7 +619,7 @@ def build_problem(
                 )
             contact = ContactConstraint(schedule, geometry, scale=tol, pivot=pivot)
             cons.append(contact)
-            if pivot is not None and len(pivot):
+            if pivot is not None:  # with no points yet: the schedule may change
                 cons.append(PivotConstraint(contact))
     info["contacts"] = schedule
     if opt.floor_constraint and len(geometry):
@@ -1029,13 +1029,19 @@ def _phase_slides(path: Array, tt: Array, speed: float, travel: float | None) ->
     return bool(excess > travel**2 / 12.0 and excess > 3.0 * np.sqrt(2.0 / n) * noise2)
 
 
-def _with_schedule(problem: Problem, schedule: ContactSchedule) -> Problem:
-    """``problem`` with its contact constraint on ``schedule``."""
+def _with_schedule(problem: Problem, schedule: ContactSchedule, ref: Array) -> Problem:
+    """``problem`` with its contact constraint on ``schedule``; its pivot points
+    (:class:`retarget.constraints.PivotPoints`) chosen again on ``ref`` (T, nq), the pose
+    the schedule comes from, for the planted points it has now."""
     cons_l: list[Constraint] = []
     contact: ContactConstraint | None = None
     for c in problem.constraints:
         if isinstance(c, ContactConstraint):
-            contact = ContactConstraint(schedule, c.geometry, scale=c.scale, pivot=c.pivot)
+            pivot = c.pivot
+            if pivot is not None:
+                fr = Sweep(problem.model, threads=1)(ref, jac=False)
+                pivot = pivot.reselect(schedule, c.geometry, fr)
+            contact = ContactConstraint(schedule, c.geometry, scale=c.scale, pivot=pivot)
             c = contact
         elif isinstance(c, PivotConstraint):
             if contact is None:  # the pivot rows follow their contact constraint
@@ -1206,7 +1212,7 @@ def refine(
                 scale=float(info["scale"]),
                 options=opt.contact,
             )
-            problem = _with_schedule(problem, schedule)
+            problem = _with_schedule(problem, schedule, contact_ref)
     if (
         contacts is None
         and tracks is None
@@ -1226,7 +1232,7 @@ def refine(
             None if rel is None else rel * float(info["scale"]),
             opt.slide_lying_rel * float(info["scale"]),
         )
-        problem = _with_schedule(problem, schedule)
+        problem = _with_schedule(problem, schedule, contact_ref)
     anchors = opt.anchors
     if anchors == "auto":
         anchors = "tracks" if tracks is not None else "input"
@@ -1252,7 +1258,7 @@ def refine(
                 model, contact_ref, schedule, term, fps, v, travel, limbs=limbs
             )
         schedule = anchors_from_tracks(model, contact_ref, schedule, term, limbs=limbs)
-        problem = _with_schedule(problem, schedule)
+        problem = _with_schedule(problem, schedule, contact_ref)
     sc = next((c for c in problem.constraints if isinstance(c, SelfCollision)), None)
     if sc is not None and sc.penetration(start) > sc.clearance + sc.scale:
         # The input already has bodies inside each other (a limb driven through the
