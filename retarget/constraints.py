@@ -729,23 +729,31 @@ class PivotPoints:
     frame : (P,) int
     body : (P,) int, index into the contact schedule's bodies (the planted body)
     point : (P,) int, index into the :class:`GeometryPoints` (a point of that body)
-    lift : m, how far above the planted point
-    lever, step : m and m per frame, the selection's parameters (:meth:`select`)
+    height : (P,) m, how far above the planted point (``lift``, ramped)
+    lift, lever, step, ramp : the selection's parameters (:meth:`select`)
     """
 
     frame: NDArray[np.int64]
     body: NDArray[np.int64]
     point: NDArray[np.int64]
+    height: Array
     lift: float
     lever: float = 0.0
     step: float = 0.0
+    ramp: int = 3
 
     def __len__(self) -> int:
         return int(self.frame.shape[0])
 
     def slice(self, start: int, stop: int) -> PivotPoints:
         k = (self.frame >= start) & (self.frame < stop)
-        return replace(self, frame=self.frame[k] - start, body=self.body[k], point=self.point[k])
+        return replace(
+            self,
+            frame=self.frame[k] - start,
+            body=self.body[k],
+            point=self.point[k],
+            height=self.height[k],
+        )
 
     def reselect(
         self, schedule: ContactSchedule, geometry: GeometryPoints, fr: Frames
@@ -753,7 +761,13 @@ class PivotPoints:
         """The same selection (:meth:`select`) for another schedule (its planted points
         may have moved) on the frames ``fr``."""
         return PivotPoints.select(
-            schedule, geometry, fr, lift=self.lift, lever=self.lever, step=self.step
+            schedule,
+            geometry,
+            fr,
+            lift=self.lift,
+            lever=self.lever,
+            step=self.step,
+            ramp=self.ramp,
         )
 
     def held(self, schedule: ContactSchedule) -> NDArray[np.bool_]:
@@ -772,6 +786,7 @@ class PivotPoints:
         lift: float,
         lever: float,
         step: float,
+        ramp: int = 3,
     ) -> PivotPoints:
         """The points of the phases in which a body turns about its planted point.
 
@@ -785,6 +800,8 @@ class PivotPoints:
         bottom is no more than ``4 lift`` below the planted point (further down, it is
         what the body stands on). Decided once, on the input: rows that came and went
         with the iterate's speed made the problem's minima depend on the windows.
+        Gaps of up to ``ramp`` frames between held frames of a phase are held too, and
+        the height rises from 0 to ``lift`` over ``ramp`` frames from a free frame.
         """
         s, g = schedule, geometry
         t, b = np.nonzero(s.hold & s.snap)  # type: ignore[operator]
@@ -808,7 +825,7 @@ class PivotPoints:
             out_c.append(cand[c])
         if not out_t:
             z = np.zeros(0, np.int64)
-            return cls(z, z, z, float(lift), float(lever), float(step))
+            return cls(z, z, z, np.zeros(0), float(lift), float(lever), float(step), ramp)
         t, b, c = (np.concatenate(x).astype(np.int64) for x in (out_t, out_b, out_c))
         k = s.phase[t, b]
         xc = fr.points(t, g.body[c], g.local[c])
@@ -828,7 +845,32 @@ class PivotPoints:
         # A point far lower than the planted one is what the body stands on (a hoof
         # rolled onto its toe): lifting it would change the pose, not stop a scrape.
         keep = (moved >= step) & (up >= -4.0 * lift)
-        return cls(t[keep], b[keep], c[keep], float(lift), float(lever), float(step))
+        # Within each (phase, point) run: gaps of up to ``ramp`` frames closed, and the
+        # lift ramped up over ``ramp`` frames from a frame left free, so that a
+        # point's height does not step by the lift where the turning test flickers
+        # (it added 20 rad/s³ of jerk on the fox's clean walk).
+        height = np.zeros(n)
+        starts = np.flatnonzero(np.concatenate(([True], ~same, [True])))
+        for a, e in itertools.pairwise(starts):
+            sel = keep[a:e].copy()
+            on = np.flatnonzero(sel)
+            if not len(on):
+                continue
+            gaps = np.flatnonzero(np.diff(on) - 1 <= ramp)
+            for g0 in gaps:
+                sel[on[g0] : on[g0 + 1]] = True
+            free = np.flatnonzero(~sel)
+            if not len(free):
+                height[a:e] = lift
+                continue
+            i = np.arange(e - a)
+            j = np.clip(np.searchsorted(free, i), 1, len(free)) - 1
+            d = np.minimum(np.abs(i - free[j]), np.abs(i - free[np.minimum(j + 1, len(free) - 1)]))
+            height[a:e] = np.where(sel, lift * np.minimum(1.0, d / (ramp + 1.0)), 0.0)
+        keep = height > 0
+        return cls(
+            t[keep], b[keep], c[keep], height[keep], float(lift), float(lever), float(step), ramp
+        )
 
 
 class ContactConstraint(Constraint):
@@ -877,15 +919,15 @@ class ContactConstraint(Constraint):
 
     def pivot_rows(
         self,
-    ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
-        """(frame, schedule body, geometry point) of the pivot points whose frames the
-        schedule holds at the floor."""
+    ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], Array]:
+        """(frame, schedule body, geometry point, height) of the pivot points whose
+        frames the schedule holds at the floor."""
         p = self.pivot
         if p is None or not len(p):
             z = np.zeros(0, np.int64)
-            return z, z, z
+            return z, z, z, np.zeros(0)
         k = p.held(self.schedule)
-        return p.frame[k], p.body[k], p.point[k]
+        return p.frame[k], p.body[k], p.point[k], p.height[k]
 
     def _spec(self, fr: Frames) -> PointRowSpec:
         s = self.schedule
@@ -929,7 +971,7 @@ class ContactConstraint(Constraint):
         T = s.num_frames
         out_t, out_g, out_b, out_l, out_o = [], [], [], [], []
         low = g.lowest(fr) if len(g) else np.zeros((T, 0))
-        pt, _, pc = self.pivot_rows()
+        pt, _, pc, _ = self.pivot_rows()
         if len(pt):
             # Points a pivot row holds above the planted point are not the ones at the
             # floor: held there by this row they would push the planted point under it.
@@ -988,7 +1030,8 @@ class PivotConstraint(Constraint):
     """A planted point is its body's lowest (:class:`Pivot`, ``ContactOptions.pivot_*``).
 
     Rows (``>= 0``), in each frame a contact phase holds its planted point ``p`` at
-    the floor: ``z_c − r_c − z_p − lift`` for every other geometry point ``c`` of the
+    the floor: ``z_c − r_c − z_p − h`` (``h`` the lift, ramped in from frames left free:
+    :attr:`PivotPoints.height`) for every other geometry point ``c`` of the
     planted body at least ``lever`` from ``p``'s own, in the phases in which the body
     turns about ``p`` (:meth:`PivotPoints.select`). A body turning about its planted
     point then does not scrape another point along the floor, and the lowest point,
@@ -1016,7 +1059,7 @@ class PivotConstraint(Constraint):
     def linearize(self, fr: Frames) -> Rows:
         c = self.contact
         s, g = c.schedule, c.geometry
-        t, b, k = c.pivot_rows()
+        t, b, k, h = c.pivot_rows()
         n = len(t)
         nrm = np.zeros((n, 3))
         nrm[:, 2] = 1.0
@@ -1026,7 +1069,7 @@ class PivotConstraint(Constraint):
             np.stack((g.local[k], s.local[t, b]), axis=1).reshape(n, 2, 3),
             np.tile([1.0, -1.0], (n, 1)),
             nrm,
-            -g.radius[k] - c.pivot.lift,  # type: ignore[union-attr]
+            -g.radius[k] - h,
         )
         ids = (t * len(s.bodies) + b) * max(len(g), 1) + k
         return Rows(

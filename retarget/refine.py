@@ -616,6 +616,7 @@ def build_problem(
                     lift=lift * scale,
                     lever=opt.contact.pivot_lever_rel * scale,
                     step=opt.contact.pivot_speed_rel * scale / fps,
+                    ramp=max(1, round(0.1 * fps)),  # 0.1 s
                 )
             contact = ContactConstraint(schedule, geometry, scale=tol, pivot=pivot)
             cons.append(contact)
