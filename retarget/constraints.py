@@ -185,7 +185,10 @@ class ContactOptions:
         about one end of its sole while the other end, up to 1.5 mm lower, touched and
         slid 2–7.5 mm/frame (skating by the checks' measure, which follows the lowest
         point; the ground truth holds that end 0.7 mm up). 5e-4 (0.66 mm on the 1.33 m
-        horse) tilts its 31 mm sole by 1.2°. None: no such rows
+        horse) tilts its 31 mm sole by 1.2°. None: no such rows. Refine adds them
+        with tracks only: without, the closeness alone decides how the lift is made,
+        and it moved whole bodies for it (clean fox 0.47 → 1.16 mm MPJPE, horse 1.80
+        → 2.54)
     pivot_lever_rel : the shortest distance (fraction of scale, 0.01) from the planted
         point's own geometry point to a point held above it: nearer points would need a
         steep tilt to clear a small lift, and turning about the planted point barely

@@ -608,7 +608,10 @@ def build_problem(
         if len(schedule.bodies):
             lift = opt.contact.pivot_lift_rel
             pivot = None
-            if lift is not None:
+            # With tracks only: without them the closeness alone decides how the lift
+            # is made, and it moved whole bodies for it (clean fox 0.47 -> 1.16 mm
+            # MPJPE, horse 1.80 -> 2.54, with no goal gained).
+            if lift is not None and tracks is not None:
                 pivot = PivotPoints.select(
                     schedule,
                     geometry,

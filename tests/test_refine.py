@@ -23,7 +23,7 @@ from _refine_models import (
 
 from act_phys.checks import check
 from act_phys.errors import InputError
-from act_phys.rotations import axis_angle_to_quat
+from act_phys.rotations import axis_angle_to_quat, quat_mul
 from act_phys.tracks import SkinPrior, Tracks
 from retarget.constraints import (
     ContactOptions,
@@ -126,67 +126,94 @@ def test_sliding_contact_is_planted():
     assert slide_mm[c.series["in_contact"]].max() < 1.0
 
 
+def _turning_about_the_left_toe(T: int = 24, rate: float = 0.02):
+    """(qpos, pivot point) of the biped standing with its left sole tipped 0.1 mm
+    toe-down (so that the toe end is its lowest point) while the whole body turns
+    ``rate`` rad/frame about the vertical through that point's bottom."""
+    m = biped()
+    q = standing(T)
+    g = GeometryPoints.from_model(m)
+    foot = m.body("foot_l").id
+    ends = np.flatnonzero(g.body == foot)
+    toe, heel = ends[np.argmax(g.local[ends, 1])], ends[np.argmin(g.local[ends, 1])]
+    ankle = m.joint("ankle_l").qposadr[0]
+    for sign in (1.0, -1.0):  # the pitch that puts the toe end down
+        rv = np.array([-0.1 + sign * 0.1e-3 / 0.15, 0.0, 0.0])
+        q[:, ankle : ankle + 4] = axis_angle_to_quat(rv)
+        low = g.lowest(Sweep(m, threads=1)(q[:1], jac=False))[0]
+        if low[toe] < low[heel]:
+            break
+    q[:, 2] -= g.lowest(Sweep(m, threads=1)(q, jac=False)).min(axis=1)
+    fr = Sweep(m, threads=1)(q[:1], jac=False)
+    p = fr.points(None, g.body[[toe]], g.local[[toe]])[0, 0]
+    p[2] -= g.radius[toe]
+    th = rate * np.arange(T)
+    c, sn = np.cos(th), np.sin(th)
+    d = q[:, :3] - p
+    q[:, 0] = p[0] + c * d[:, 0] - sn * d[:, 1]
+    q[:, 1] = p[1] + sn * d[:, 0] + c * d[:, 1]
+    yaw = np.stack((np.cos(th / 2), 0 * th, 0 * th, np.sin(th / 2)), axis=1)
+    q[:, 3:7] = quat_mul(yaw, q[:, 3:7])
+    return q, p
+
+
 def test_a_foot_turning_about_its_planted_end_lifts_the_other_end():
-    # The biped stands on flat soles (each foot capsule's two ends on the floor) while
-    # its left foot turns about the vertical 0.02 rad/frame at the ankle. Refine plants
-    # one end of the sole; the foot then turns about that end and, with the sole flat,
-    # scrapes its other end 3 mm/frame along the floor (the horse hoof of BENCHMARKS.md),
-    # and the checks' lowest point, whose slide they measure, can be that end. The
-    # pivot rows hold the moving end lift_rel × scale above the planted one. The right
-    # foot stands still: nothing to lift there.
+    # The biped's left sole lies (nearly) flat, its toe end 0.1 mm lower than its heel
+    # end, while the body turns 0.02 rad/frame about the toe end. Refine plants the toe
+    # end; the heel end, 0.15 m away, then scrapes 3 mm/frame along the floor (the
+    # horse hoof of BENCHMARKS.md). The pivot rows hold it lift_rel × scale above the
+    # planted point, so the lowest point, whose slide the checks measure, is the
+    # planted one.
     m = biped()
     T = 24
-    q = standing(T)
-    ankle = m.joint("ankle_l").qposadr[0]
-    rv = np.zeros((T, 3))
-    rv[:, 0] = -0.1
-    rv[:, 2] = 0.02 * np.arange(T)
-    q[:, ankle : ankle + 4] = axis_angle_to_quat(rv)
+    q, _ = _turning_about_the_left_toe(T)
     g = GeometryPoints.from_model(m)
     lift = 5e-4 * 0.8
-    gaps, moved, slide = {}, {}, {}
+    # Exact tracks of the clip (the rows come with tracks only: without, the
+    # closeness alone would decide how the lift is made).
+    tracks, skin = _tracks_on(m, q, np.random.default_rng(3))
+    gaps, slide = {}, {}
     for on in (True, False):
         contact = ContactOptions() if on else ContactOptions(pivot_lift_rel=None)
-        res = refine(m, q, FPS, options=replace(QUIET, contact=contact))
+        res = refine(m, q, FPS, tracks=tracks, skin=skin, options=replace(QUIET, contact=contact))
         s = res.contacts
-        assert s is not None and list(s.names) == ["foot_l", "foot_r"]
+        assert s is not None and s.names[0] == "foot_l"
         fr = Sweep(m, threads=1)(res.qpos, jac=False)
         low = g.lowest(fr)
-        for bi in range(2):
-            t = np.flatnonzero(s.hold[:, bi] & s.snap[:, bi])
-            assert len(t) >= T - 2
-            ends = np.flatnonzero(g.body == s.bodies[bi])
-            zp = fr.points(t, np.full(len(t), s.bodies[bi]), s.local[t, bi])[:, 2]
-            d = np.linalg.norm(g.local[ends] - s.local[t[0], bi], axis=1) - g.radius[ends]
-            near, far = ends[np.argmin(np.abs(d))], ends[np.argmax(np.abs(d))]
-            if on or bi == 1:
-                np.testing.assert_allclose(zp, 0.0, atol=1e-4)  # planted at the floor
-                np.testing.assert_allclose(low[t, near], zp, atol=1e-4)  # on its own end
-            x = fr.points(None, g.body[[far]], g.local[[far]])[t, 0, :2]
-            gaps[on, bi] = low[t, far] - zp
-            moved[on, bi] = np.linalg.norm(np.diff(x, axis=0), axis=1)
+        t = np.flatnonzero(s.hold[:, 0] & s.snap[:, 0])
+        assert len(t) >= T - 2
+        ends = np.flatnonzero(g.body == s.bodies[0])
+        d = np.linalg.norm(g.local[ends] - s.local[t[0], 0], axis=1) - g.radius[ends]
+        near, far = ends[np.argmin(np.abs(d))], ends[np.argmax(np.abs(d))]
+        assert g.local[near, 1] > g.local[far, 1]  # planted at the toe end
+        zp = fr.points(t, np.full(len(t), s.bodies[0]), s.local[t, 0])[:, 2]
+        np.testing.assert_allclose(zp, 0.0, atol=1e-4)  # planted at the floor
+        gaps[on] = low[t, far] - zp
         assert res.violation_after["contact"] < 1e-4
         c = check(m, res.qpos, FPS).families["contact"]
         slide[on] = c.series["slide_speed"][1:-1, 0] / FPS * 1000.0  # mm/frame
-    # The turning foot's far end moves 0.02 rad × 0.15 m = 3 mm/frame either way.
-    for on in (True, False):
-        assert moved[on, 0][1:-1].min() > 2.5e-3 and moved[on, 1].max() < 3e-4
-    # On: lifted by the lift, and the checks' contact point is the planted end (no
-    # slide). Off: the moving end comes within a quarter of the lift of the floor, and
-    # where it is the lowest (frames 0-2, by 0.2 mm) the checks see it slide.
-    assert gaps[True, 0][1:-1].min() >= lift - 1e-5
-    assert np.median(gaps[True, 0]) < 1.1 * lift  # no higher than asked, mostly
+    # On: the heel end lifted by the lift (0.1 mm in the input), and the checks'
+    # contact point is the planted toe end (no slide). Off: the heel end stays where
+    # the input has it, 0.1 mm up, touching by any tolerance a contact test would use.
+    assert gaps[True][1:-1].min() >= lift - 1e-5
+    assert np.median(gaps[True]) < 1.1 * lift  # no higher than asked, mostly
     assert slide[True].max() < 0.3
-    assert gaps[False, 0].min() < 0.25 * lift and slide[False].max() > 2.0
-    # The points held, chosen on the input: every frame of the turning foot's phase,
-    # none of the foot standing still (which may keep both ends on the floor).
+    assert gaps[False].min() < 0.25 * lift
+    # The points held, chosen on the input: the heel end in every held frame.
     p = PivotPoints.select(
         s, g, Sweep(m, threads=1)(q, jac=False), lift=lift, lever=0.008, step=0.025 * 0.8 / FPS
     )
-    assert set(p.body.tolist()) == {0} and len(p) >= T - 2
-    assert np.all(g.body[p.point] == s.bodies[0])
+    assert set(p.body.tolist()) == {0} and set(p.point.tolist()) == {far}
+    assert len(p) >= T - 2
     sl = p.slice(5, 15)
     assert np.array_equal(sl.frame, p.frame[(p.frame >= 5) & (p.frame < 15)] - 5)
+    # The lift ramps in from a frame left free: none here inside the phase.
+    np.testing.assert_allclose(p.height[(p.frame > 0) & (p.frame < T - 1)], lift)
+    # Without tracks refine adds none.
+    problem, _ = build_problem(m, q, FPS, options=QUIET)
+    assert "pivot" not in [c.name for c in problem.constraints]
+    problem, _ = build_problem(m, q, FPS, tracks=tracks, skin=skin, options=QUIET)
+    assert "pivot" in [c.name for c in problem.constraints]
 
 
 def _dragged_rolling(T: int = 24):
