@@ -5,7 +5,10 @@ Given a qpos trajectory on a model (a character from ``mjcf.build`` or any MJCF)
 targets, :func:`refine` returns the closest motion that
 
 - keeps every contact body planted during its contact phases (no foot skating) with its
-  lowest geometry at the floor, and no geometry below the floor in any frame;
+  lowest geometry at the floor, and no geometry below the floor in any frame; with
+  tracks, a body that turns about its planted point keeps its other far points a
+  little above it, so that they do not scrape along the floor
+  (:class:`retarget.constraints.PivotConstraint`);
 - respects the joint ranges exactly (hinge/slide bounds, ball cones);
 - has no self-penetration between the body pairs MuJoCo collides;
 - follows the tracks (robustly: occluded points, noise and distractor tracks) and is
