@@ -1021,9 +1021,7 @@ class ContactConstraint(Constraint):
         base = (t * B + b) * 3
         zt, zg, *_ = self._z_rows(fr)
         ids = np.concatenate((base, base + 1, (zt * B + zg) * 3 + 2)).astype(np.int64)
-        return Rows(
-            ids, spec.frame, spec.values(fr), spec.body, spec.twist_vectors(fr), data=_Sel(spec)
-        )
+        return _point_rows(ids, spec, fr)
 
     def values(self, fr: Frames, rows: Rows) -> Array:
         return rows.data.values(fr)
@@ -1074,15 +1072,7 @@ class PivotConstraint(Constraint):
             nrm,
             -g.radius[k] - h,
         )
-        ids = (t * len(s.bodies) + b) * max(len(g), 1) + k
-        return Rows(
-            ids.astype(np.int64),
-            t,
-            spec.values(fr),
-            spec.body,
-            spec.twist_vectors(fr),
-            data=_Sel(spec),
-        )
+        return _point_rows((t * len(s.bodies) + b) * max(len(g), 1) + k, spec, fr)
 
     def values(self, fr: Frames, rows: Rows) -> Array:
         return rows.data.values(fr)
@@ -1122,14 +1112,7 @@ class FloorConstraint(Constraint):
             np.tile([0.0, 0.0, 1.0], (T * G, 1)),
             -self.floor - g.radius[k],
         )
-        return Rows(
-            (t * G + k).astype(np.int64),
-            t,
-            spec.values(fr),
-            spec.body,
-            spec.twist_vectors(fr),
-            data=_Sel(spec),
-        )
+        return _point_rows(t * G + k, spec, fr)
 
     def values(self, fr: Frames, rows: Rows) -> Array:
         return rows.data.values(fr)
@@ -1156,6 +1139,19 @@ class _Sel:
 
     def values(self, fr: Frames) -> Array:
         return self.spec.values(fr)
+
+
+def _point_rows(ids: NDArray[np.int64], spec: PointRowSpec, fr: Frames) -> Rows:
+    """Rows of a :class:`PointRowSpec` at ``fr`` (twist-space Jacobians), whose values
+    at another iterate follow :meth:`Rows.select` (:class:`_Sel`)."""
+    return Rows(
+        np.asarray(ids, np.int64),
+        spec.frame,
+        spec.values(fr),
+        spec.body,
+        spec.twist_vectors(fr),
+        data=_Sel(spec),
+    )
 
 
 # =========================================================================== joint limits
@@ -1516,15 +1512,7 @@ class SelfCollision(Constraint):
             grp = np.cumsum(first) - 1
             start = np.flatnonzero(first)
             dup[order] = np.arange(n) - start[grp]
-        ids = key * 8 + np.minimum(dup, 7)
-        return Rows(
-            ids.astype(np.int64),
-            t,
-            spec.values(fr),
-            spec.body,
-            spec.twist_vectors(fr),
-            data=_Sel(spec),
-        )
+        return _point_rows(key * 8 + np.minimum(dup, 7), spec, fr)
 
     def values(self, fr: Frames, rows: Rows) -> Array:
         return rows.data.values(fr)
