@@ -199,6 +199,15 @@ def test_a_foot_turning_about_its_planted_end_lifts_the_other_end():
     assert np.median(gaps[True]) < 1.1 * lift  # no higher than asked, mostly
     assert slide[True].max() < 0.3
     assert gaps[False].min() < 0.25 * lift
+    # The same in windows (the points sliced with their window), in one chain and two.
+    for workers in (1, None):
+        opts = RefineOptions(reports=False, window=12, overlap=4, workers=workers)
+        win = refine(m, q, FPS, tracks=tracks, skin=skin, options=opts)
+        assert win.solver["windows"] >= 3
+        fw = Sweep(m, threads=1)(win.qpos, jac=False)
+        zw = fw.points(t, np.full(len(t), s.bodies[0]), s.local[t, 0])[:, 2]
+        assert (g.lowest(fw)[t, far] - zw)[1:-1].min() >= lift - 2e-5
+        assert win.violation_after["pivot"] < 2e-5
     # The points held, chosen on the input: the heel end in every held frame.
     p = PivotPoints.select(
         s, g, Sweep(m, threads=1)(q, jac=False), lift=lift, lever=0.008, step=0.025 * 0.8 / FPS
@@ -579,14 +588,9 @@ def test_windows_agree_with_one_window():
     # corrections it leaves (a whole-clip solve from the one-piece result still moves
     # an ankle 0.02 rad for 1 % of objective): stationarity in the joints is checked
     # with RefineOptions.least_squares's least-squares closeness, in the objective with both.
-    # With the least-squares closeness and the pivot rows (ContactOptions.pivot_*) the
-    # one-piece solve of this clip finds another minimum, 4.4 % lower and smoother
-    # (jerk 0.033 against 0.051) than the one the windows find, which is where both
-    # end without those rows: that case is compared without them.
     lsq = RefineOptions.least_squares()
     fields = ("closeness_rel", "closeness_max_rad", "closeness_huber", "smooth_closeness_rel")
-    no_pivot = {"contact": ContactOptions(pivot_lift_rel=None)}
-    for close, move_tol in (({f: getattr(lsq, f) for f in fields} | no_pivot, 2e-3), ({}, None)):
+    for close, move_tol in (({f: getattr(lsq, f) for f in fields}, 2e-3), ({}, None)):
         _windows_agree(m, q, close, move_tol)
 
 
