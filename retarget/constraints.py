@@ -195,9 +195,9 @@ class ContactOptions:
         moves them
     pivot_speed_rel : how fast (fraction of scale per second, 0.025: 1.1 mm/frame on the
         horse at 30 fps, a quarter of ``still_rel``) a point must move relative to the
-        planted one, in some frame of the phase in the input, for the phase's rows. A
-        body that does not turn may keep both ends on the floor (a flat foot standing
-        still), and a clean clip is left alone
+        planted one in a frame of the input for that frame's row (gaps of up to 0.1 s
+        closed, the lift ramped in over 0.1 s). A body that does not turn may keep both
+        ends on the floor (a flat foot standing still)
     """
 
     height_rel: float = 0.03
