@@ -741,9 +741,9 @@ class PivotPoints:
     point: NDArray[np.int64]
     height: Array
     lift: float
-    lever: float = 0.0
-    step: float = 0.0
-    ramp: int = 3
+    lever: float
+    step: float
+    ramp: int
 
     def __len__(self) -> int:
         return int(self.frame.shape[0])
@@ -772,12 +772,6 @@ class PivotPoints:
             step=self.step,
             ramp=self.ramp,
         )
-
-    def held(self, schedule: ContactSchedule) -> NDArray[np.bool_]:
-        """(P,) bool: the frames ``schedule`` still holds at the floor (a schedule whose
-        ``hold`` was changed since, by :meth:`ContactSchedule.with_hold`, lets some go)."""
-        s = schedule
-        return (s.hold & s.snap)[self.frame, self.body]  # type: ignore[operator]
 
     @classmethod
     def select(
@@ -876,7 +870,15 @@ class PivotPoints:
         )
 
 
-class ContactConstraint(Constraint):
+class _PointRowConstraint(Constraint):
+    """A constraint whose rows are :class:`PointRowSpec` rows (:func:`_point_rows`):
+    their values at another iterate come from the spec the rows carry."""
+
+    def values(self, fr: Frames, rows: Rows) -> Array:
+        return rows.data.values(fr)
+
+
+class ContactConstraint(_PointRowConstraint):
     """Equalities of a contact schedule (see the module docstring).
 
     Parameters
@@ -923,14 +925,13 @@ class ContactConstraint(Constraint):
     def pivot_rows(
         self,
     ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], Array]:
-        """(frame, schedule body, geometry point, height) of the pivot points whose
-        frames the schedule holds at the floor."""
+        """(frame, schedule body, geometry point, height) of the pivot points (chosen
+        for this schedule: :meth:`PivotPoints.select`, :meth:`PivotPoints.reselect`)."""
         p = self.pivot
-        if p is None or not len(p):
+        if p is None:
             z = np.zeros(0, np.int64)
             return z, z, z, np.zeros(0)
-        k = p.held(self.schedule)
-        return p.frame[k], p.body[k], p.point[k], p.height[k]
+        return p.frame, p.body, p.point, p.height
 
     def _spec(self, fr: Frames) -> PointRowSpec:
         s = self.schedule
@@ -1023,17 +1024,14 @@ class ContactConstraint(Constraint):
         ids = np.concatenate((base, base + 1, (zt * B + zg) * 3 + 2)).astype(np.int64)
         return _point_rows(ids, spec, fr)
 
-    def values(self, fr: Frames, rows: Rows) -> Array:
-        return rows.data.values(fr)
 
-
-class PivotConstraint(Constraint):
-    """A planted point is its body's lowest (:class:`Pivot`, ``ContactOptions.pivot_*``).
+class PivotConstraint(_PointRowConstraint):
+    """A planted point is its body's lowest (:class:`PivotPoints`, ``ContactOptions.pivot_*``).
 
     Rows (``>= 0``), in each frame a contact phase holds its planted point ``p`` at
     the floor: ``z_c − r_c − z_p − h`` (``h`` the lift, ramped in from frames left free:
     :attr:`PivotPoints.height`) for every other geometry point ``c`` of the
-    planted body at least ``lever`` from ``p``'s own, in the phases in which the body
+    planted body at least ``lever`` from ``p``'s own, in the frames in which the body
     turns about ``p`` (:meth:`PivotPoints.select`). A body turning about its planted
     point then does not scrape another point along the floor, and the lowest point,
     which the checks measure the slide of, is the planted one.
@@ -1074,11 +1072,8 @@ class PivotConstraint(Constraint):
         )
         return _point_rows((t * len(s.bodies) + b) * max(len(g), 1) + k, spec, fr)
 
-    def values(self, fr: Frames, rows: Rows) -> Array:
-        return rows.data.values(fr)
 
-
-class FloorConstraint(Constraint):
+class FloorConstraint(_PointRowConstraint):
     """``z − radius >= floor`` for every geometry point (see the module docstring)."""
 
     name = "floor"
@@ -1113,9 +1108,6 @@ class FloorConstraint(Constraint):
             -self.floor - g.radius[k],
         )
         return _point_rows(t * G + k, spec, fr)
-
-    def values(self, fr: Frames, rows: Rows) -> Array:
-        return rows.data.values(fr)
 
 
 @dataclass(frozen=True, eq=False)
@@ -1405,7 +1397,7 @@ def collision_model(model: mujoco.MjModel, margin: float) -> mujoco.MjModel:
     return m
 
 
-class SelfCollision(Constraint):
+class SelfCollision(_PointRowConstraint):
     """Signed distance ``>= clearance`` for body pairs detected within ``margin``.
 
     Parameters
@@ -1513,9 +1505,6 @@ class SelfCollision(Constraint):
             start = np.flatnonzero(first)
             dup[order] = np.arange(n) - start[grp]
         return _point_rows(key * 8 + np.minimum(dup, 7), spec, fr)
-
-    def values(self, fr: Frames, rows: Rows) -> Array:
-        return rows.data.values(fr)
 
     def penetration(self, qpos: Array) -> float:
         """Deepest body-body penetration over the trajectory, m (0 without any)."""

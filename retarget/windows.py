@@ -42,6 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from act_phys.errors import InputError
 from retarget.optimize import (
+    Frames,
     Problem,
     Solution,
     SolverOptions,
@@ -304,22 +305,22 @@ def repair_seams(
 
 def _violation(problem: Problem, qpos: Array) -> dict[str, float]:
     """Constraint violations (m, rad) of ``problem`` at ``qpos`` (no objective terms)."""
+    fr = _frames(problem, qpos)
+    return {c.name: c.violation(fr) for c in problem.constraints}
+
+
+def _frames(problem: Problem, qpos: ArrayLike) -> Frames:
+    """Kinematics (with the Jacobians' cdof) of ``qpos`` on ``problem``'s model."""
     sw = Sweep(problem.model, threads=1)
     try:
-        fr = sw(qpos, jac=True)
+        return sw(np.asarray(qpos, dtype=np.float64), jac=True)
     finally:
         sw.close()
-    return {c.name: c.violation(fr) for c in problem.constraints}
 
 
 def evaluate(problem: Problem, qpos: ArrayLike) -> tuple[dict[str, float], dict[str, float]]:
     """Objective terms and constraint violations (m, rad) of ``problem`` at ``qpos``."""
-    q = np.asarray(qpos, dtype=np.float64)
-    sw = Sweep(problem.model, threads=1)
-    try:
-        fr = sw(q, jac=True)
-    finally:
-        sw.close()
+    fr = _frames(problem, qpos)
     objective = {t.name: float(t.value(fr)) for t in problem.terms}
     violation = {c.name: c.violation(fr) for c in problem.constraints}
     return objective, violation
