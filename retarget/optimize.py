@@ -46,7 +46,9 @@ Constraints: augmented Lagrangian with a growing working set
     factorisation, at most ``max_expansions`` times); others wait for the next
     linearisation. Joint limits are also enforced exactly by projection after every
     step (:meth:`Constraint.project`); they join mid-iteration only for gross
-    violations. Multipliers restart at 0 at every linearisation (``warm_multipliers``).
+    violations, and not at the linearisation for lying at their bound
+    (``JointLimits.activation`` 0). Multipliers restart at 0 at every linearisation
+    (``warm_multipliers``).
 
 Step acceptance
     The merit is the objective plus every candidate row's AL term at the iteration's

@@ -65,7 +65,10 @@ model's ``act_phys_scale``, about a leg length):
   disagrees with its tracks (:func:`input_agrees`) or is past a joint's range, its
   accelerations are no target;
 - contacts detected on the input (:meth:`ContactSchedule.detect`), planted points
-  moved by their limb's tracks (:func:`anchors_from_tracks`), one shift for each chain
+  moved by their limb's tracks (:func:`anchors_from_tracks`) where the shift stands
+  out of the tracks' noise (``anchor_min_z``: three standard errors; a paw's one or two
+  noisy tracks moved its planted point 1–3 mm, and the fox's clean row 1.59 → 1.19 mm
+  MPJPE without those shifts), one shift for each chain
   of phases that hand over within one contact (heel, then toe), so that the hand-overs
   stay where detection put them (per-phase shifts made a dragged fox paw jump at each
   one: 0.76 mm/frame of skating left, against 0.08 with one shift per chain); a
@@ -154,6 +157,7 @@ __all__ = [
     "anchors_from_tracks",
     "build_problem",
     "data_weight",
+    "detection_reference",
     "group_spans",
     "lifted",
     "refine",
@@ -187,7 +191,10 @@ class RefineOptions:
         ``keypoint_sigma_rel``, ``closeness_rel``, ``closeness_max_rad`` (largest
         rotation scale of the closeness term), ``closeness_huber`` (σ, None: least
         squares; bounds the input's pull so that many tracks that agree win over an
-        input bent far from them), ``smooth_cutoff_hz`` (None: no
+        input bent far from them), ``closeness_past_range`` (with tracks, where the
+        input is past a joint's range the closeness scale of that joint's dofs is this
+        many times larger: the reference there is the input projected onto the range,
+        a guess; None: as elsewhere), ``smooth_cutoff_hz`` (None: no
         smoothness), ``smooth_closeness_rel`` (None: the smoothness is relative to the
         closeness itself, as :meth:`least_squares` sets; a scale: to a least-squares
         closeness at that scale, its rotations capped at ``closeness_max_rad`` times it
@@ -209,6 +216,8 @@ class RefineOptions:
         point goes — "input" (its mean position in the input), "tracks" (that moved by
         its limb's tracks, :func:`anchors_from_tracks`; the input's own foot position
         may be the artifact) or "auto" ("tracks" when there are tracks);
+        ``anchor_min_z``: with "tracks", a chain is moved only when its tracks' shift
+        is this many standard errors from zero (None: always);
         ``slide_from_tracks``: with tracks, a phase whose tracks show its planted point
         sliding faster than the checks' skate speed, or carried further than
         ``slide_travel_rel`` (fraction of scale, None: speed only), drops its contact
@@ -247,6 +256,7 @@ class RefineOptions:
     closeness_rel: float = 0.01
     closeness_max_rad: float = 0.01
     closeness_huber: float | None = 0.25
+    closeness_past_range: float | None = 10.0
     smooth_cutoff_hz: float | None = 6.0
     smooth_closeness_rel: float | None = 0.05
     smooth_relative: bool = True
@@ -261,6 +271,7 @@ class RefineOptions:
     self_collision_clearance: float = 5e-4
     tolerance_rel: float = 1e-3
     anchors: str = "auto"
+    anchor_min_z: float | None = 3.0
     slide_from_tracks: bool = True
     slide_travel_rel: float | None = 0.02
     slide_lying_rel: float | None = 0.5
@@ -296,6 +307,8 @@ class RefineOptions:
             "slide_lying_rel",
             "redetect_depth_rel",
             "smooth_closeness_rel",
+            "anchor_min_z",
+            "closeness_past_range",
         ):
             v = getattr(self, name)
             if v is not None and not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
@@ -560,6 +573,13 @@ def build_problem(
     # The closeness reference is the input projected onto the joint ranges: a joint past
     # its limit is an artifact to remove, not a pose to stay close to.
     ref = JointLimits(model).project(q) if opt.joint_limits and np.any(model.jnt_limited) else q
+    # (T, nv) the dofs of joints the projection moved: past their range in the input.
+    past = np.abs(Tangent(model).difference(q, ref)) > 1e-9 if ref is not q else None
+    factor = opt.closeness_past_range
+    if factor is not None and tracks is not None and past is not None and past.any():
+        # There the projection is only a guess (a ball joint's keeps the artifact's
+        # axis, and may lie a radian from the true pose): the tracks decide.
+        sig_c = np.where(past, sig_c[None, :] * factor, sig_c[None, :])
     data_terms = list(terms)
     terms.append(Closeness(model, ref, sig_c, huber=opt.closeness_huber))
     if opt.smooth_cutoff_hz is not None and q.shape[0] >= 3:
@@ -583,10 +603,9 @@ def build_problem(
             keep = None
             if track_term is not None:
                 keep = input_agrees(model, q, fps, track_term)
-            if ref is not q:
+            if past is not None:
                 # A joint the projection moved was past its range: an artifact there.
-                moved = np.abs(Tangent(model).difference(q, ref)) > 1e-9
-                keep = ~moved if keep is None else keep & ~moved
+                keep = ~past if keep is None else keep & ~past
             # Without tracks nothing corroborates the input's sharp content (jitter the
             # jitter test misses would be kept): its accelerations low-passed instead.
             target = smoothness_target(model, ref, fps, cut, keep=keep, filtered=track_term is None)
@@ -802,6 +821,35 @@ def input_agrees(
     return body_ok[:, model.dof_bodyid]
 
 
+def detection_reference(
+    model: mujoco.MjModel,
+    qpos: Array,
+    first: Array,
+    fps: float,
+    tracks: PointTargets,
+    geometry: GeometryPoints,
+    floor: float,
+    depth: float,
+) -> Array:
+    """(T, nq) the pose to detect contacts on after a first pass without contacts
+    (``first``, (T, nq)) of an input ``qpos`` sunk deep into the floor: the input's
+    own frames where it can be trusted, the first pass's elsewhere.
+
+    A frame of the input is trusted where none of its geometry is more than ``depth``
+    (m; refine passes the contact height) below ``floor`` and every dof agrees with
+    its tracks (:func:`input_agrees`); the first pass's frames replace the others and
+    one frame either side of them (detection reads velocities by central
+    differences). The first pass follows the tracks' noise: on the benchmark's bird
+    whose left foot was twisted past its range for 40 frames, contacts detected on it
+    everywhere planted a toe still landing at 9 mm/frame in frames the artifact never
+    touched, and the foot ended 30–39 mm from the ground truth there."""
+    low = geometry.lowest(_frames_at(model, qpos)).min(axis=1)
+    bad = floor - low > depth
+    bad |= ~input_agrees(model, qpos, fps, tracks).all(axis=1)
+    bad = np.convolve(bad.astype(float), np.ones(3), "same") > 0
+    return np.where(bad[:, None], first, qpos)
+
+
 def _nanmedian_rows(a: Array) -> Array:
     """Median of each row over its finite entries, NaN for a row with none."""
     out = np.full(a.shape[0], np.nan)
@@ -872,20 +920,40 @@ def _limb_residuals(
     return fr, res, seen, limb
 
 
+def _robust_spread(r: Array) -> Array:
+    """(D,) standard deviation of normal samples ``r`` (N, D) from their median
+    absolute deviation (robust to the outliers the weights let through)."""
+    return 1.4826 * np.median(np.abs(r - np.median(r, axis=0)), axis=0)
+
+
 def anchors_from_tracks(
     model: mujoco.MjModel,
     qpos: Array,
     schedule: ContactSchedule,
     tracks: PointTargets,
     limbs: Any = None,
+    min_z: float | None = None,
 ) -> ContactSchedule:
     """``schedule`` with each chain of planted points (:meth:`ContactSchedule.chains`)
     moved by the median horizontal residual (target − prediction at ``qpos``) of the
     tracks on its limb end, over the chain's frames (tracks as in
     :func:`_limb_residuals`, whose result ``limbs`` may pass when it is at hand); a
-    chain without tracks keeps its anchors."""
+    chain without tracks keeps its anchors.
+
+    ``min_z``: a chain is moved only when the norm of its shift's two horizontal
+    z-scores is at least this (each axis against the median's standard error,
+    1.2533 σ/√n over its n residuals, σ their robust spread or the clip's, whichever
+    is more); None: every chain is moved. The median of a paw's few noisy residuals
+    is itself noise: on the benchmark's fox, one to two tracks on a paw over 8–20
+    frames give shifts of 1–3 mm (and 10 mm from a single one), which the hard
+    contact rows then held for the whole phase."""
     _, res, seen, limb = limbs or _limb_residuals(model, qpos, schedule, tracks)
     anchor = schedule.anchor.copy()
+    if min_z is not None:
+        # The tracks' horizontal noise over the whole clip: the floor of a chain's own
+        # spread, which one or two samples cannot estimate.
+        r_all = res[..., :2][seen]
+        spread_all = _robust_spread(r_all) if len(r_all) else np.zeros(2)
     for chain in schedule.chains():
         # One correction per chain of phases (over all its frames): the chain's
         # hand-over offsets, set by detection, stay as they are.
@@ -896,6 +964,11 @@ def anchors_from_tracks(
         r = res[a:e][:, ks, :2][seen[a:e][:, ks]]
         if len(r):
             shift = np.median(r, axis=0)
+            if min_z is not None:
+                # Standard error of a median of normal samples: 1.2533 σ / √n.
+                se = 1.2533 * np.maximum(_robust_spread(r), spread_all) / np.sqrt(len(r))
+                if np.linalg.norm(shift / np.maximum(se, 1e-12)) < min_z:
+                    continue
             for b, pa, pe in chain:
                 anchor[pa:pe, b, :2] += shift
     return replace(schedule, anchor=anchor)
@@ -1210,10 +1283,25 @@ def refine(
                 options=replace(opt, reports=False, self_collision=False, progress=False),
             )
             contact_ref = first.qpos
+            term = next(
+                (t for t in problem.terms if isinstance(t, PointTargets) and t.name == "tracks"),
+                None,
+            )
+            if term is not None:
+                contact_ref = detection_reference(
+                    model,
+                    problem.qpos,
+                    first.qpos,
+                    fps,
+                    term,
+                    geometry,
+                    float(info["floor"]),
+                    opt.contact.height_rel * float(info["scale"]),
+                )
             redetect_s = float(first.solver["solve_s"])
             schedule = ContactSchedule.detect(
                 model,
-                first.qpos,
+                contact_ref,
                 fps,
                 floor=float(info["floor"]),
                 scale=float(info["scale"]),
@@ -1264,7 +1352,9 @@ def refine(
             schedule = slides_from_tracks(
                 model, contact_ref, schedule, term, fps, v, travel, limbs=limbs
             )
-        schedule = anchors_from_tracks(model, contact_ref, schedule, term, limbs=limbs)
+        schedule = anchors_from_tracks(
+            model, contact_ref, schedule, term, limbs=limbs, min_z=opt.anchor_min_z
+        )
         problem = _with_schedule(problem, schedule, contact_ref)
     sc = next((c for c in problem.constraints if isinstance(c, SelfCollision)), None)
     if sc is not None and sc.penetration(start) > sc.clearance + sc.scale:

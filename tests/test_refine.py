@@ -33,7 +33,7 @@ from retarget.constraints import (
     PivotPoints,
 )
 from retarget.kinematics import PointSet
-from retarget.optimize import Sweep, Tangent, solve
+from retarget.optimize import SolverOptions, Sweep, Tangent, solve
 from retarget.refine import Keypoints, RefineOptions, build_problem, group_spans, refine
 
 FPS = 30.0
@@ -595,6 +595,10 @@ def test_windows_agree_with_one_window():
 
 
 def _windows_agree(m, q, close, move_tol):
+    # Iterations enough for both to converge: at the default 12 the nearly-L1 one
+    # stops short in one piece and in windows alike, and two unconverged objectives
+    # differ by the path (1.2 % with joint limits out of the working set at their bound).
+    close = {**close, "solver": SolverOptions(max_iterations=40)}
     one = refine(m, q, FPS, options=replace(QUIET, **close))
     f_one = sum(one.objective_after.values())
     jerk_one = np.abs(np.diff(np.diff(one.qpos[:, 7:], axis=0), n=2, axis=0)).max()
@@ -846,3 +850,147 @@ def test_sparse_closeness_moves_a_clean_input_less_under_noisy_tracks_and_still_
     assert err["sparse", "clean"] < 0.9 * err["lsq", "clean"]
     assert err["sparse", "bent"] < 0.9 * err["lsq", "bent"]
     assert err["sparse", "bent"] < 0.15 * error(bent)
+
+
+def _knee_tracks(q, n_foot=2, noise=0.0):
+    """Tracks on 30 random bodies of the biped and ``n_foot`` more on its left foot
+    (one-joint skin, as :func:`_tracks_on`), with Gaussian ``noise`` (m)."""
+    m = biped()
+    rng = np.random.default_rng(0)
+    bodies = np.concatenate([rng.integers(1, m.nbody, 30), [m.body("foot_l").id] * n_foot])
+    anchors = rng.normal(0, 0.05, (len(bodies), 1, 3))
+    skin = SkinPrior((bodies - 1)[:, None], np.ones((len(bodies), 1)), m.nbody - 1, anchors)
+    x = Sweep(m, threads=1)(q, jac=False).points(None, bodies, anchors[:, 0])
+    x = x + np.random.default_rng(1).normal(0, noise, x.shape)
+    return Tracks(x, fps=FPS), skin
+
+
+def _swinging_knee(T: int = 40):
+    m = biped()
+    q = standing(T)
+    knee = m.joint("knee_l").qposadr[0]
+    q[:, knee] = 0.2 + 0.15 * np.sin(np.linspace(0, 2 * np.pi, T))  # inside [0, 2]
+    return m, q, knee
+
+
+def test_a_joint_at_its_bound_leaves_it_when_its_tracks_pull_it_inside():
+    # The knee held at its lower bound (0) or past it (-0.3, projected to 0) in frames
+    # 10-30, while its exact tracks swing it between 0.05 and 0.35 rad. The bound's
+    # row was in the working set at every linearisation (within the activation of
+    # its bound), and its curvature damped every step off it: the knee stayed at 0,
+    # 0.2 rad from its tracks on average. Joint limits now join the working set only
+    # when a step would cross them.
+    m, q, knee = _swinging_knee()
+    tracks, skin = _knee_tracks(q)
+    opt = replace(QUIET, contacts=False, floor_constraint=False)
+    for v in (0.0, -0.3):
+        bad = q.copy()
+        bad[10:30, knee] = v
+        res = refine(m, bad, FPS, tracks=tracks, skin=skin, options=opt)
+        assert np.abs(res.qpos[10:30, knee] - q[10:30, knee]).mean() < 0.02  # 0.008 measured
+        assert JointLimits(m).max_violation(res.qpos) <= 1e-9
+
+
+def test_a_joint_past_its_range_follows_its_tracks_more_than_the_projected_input():
+    # The knee bent 0.3 rad past its lower bound in frames 10-30; two noisy tracks
+    # (5 mm) on the foot show it swinging inside the range. The closeness reference
+    # there is the input projected onto the range (the knee at 0), a guess: with its
+    # scale 10x wider on those dofs (the default) the knee follows its tracks, 0.004
+    # rad off on average, against 0.012 with the same closeness as elsewhere.
+    m, q, knee = _swinging_knee()
+    tracks, skin = _knee_tracks(q, noise=0.005)
+    bad = q.copy()
+    bad[10:30, knee] = -0.3
+    err = {}
+    for f in (None, 10.0):
+        opt = replace(QUIET, contacts=False, floor_constraint=False, closeness_past_range=f)
+        res = refine(m, bad, FPS, tracks=tracks, skin=skin, options=opt)
+        err[f] = float(np.abs(res.qpos[10:30, knee] - q[10:30, knee]).mean())
+    assert RefineOptions().closeness_past_range == 10.0
+    assert err[10.0] < 0.5 * err[None]
+    # Where no joint is past its range, the closeness is as before.
+    problem, _ = build_problem(m, q, FPS, tracks=tracks, skin=skin, options=QUIET)
+    (close,) = [t for t in problem.terms if t.name == "closeness"]
+    assert close.sigma.ndim == 1
+    problem, _ = build_problem(m, bad, FPS, tracks=tracks, skin=skin, options=QUIET)
+    (close,) = [t for t in problem.terms if t.name == "closeness"]
+    dof = m.joint("knee_l").dofadr[0]
+    assert np.allclose(close.sigma[10:30, dof], 10.0 * close.sigma[0, dof])
+    assert np.allclose(np.delete(close.sigma, dof, axis=1), close.sigma[0, np.arange(m.nv) != dof])
+    with pytest.raises(InputError, match="closeness_past_range"):
+        RefineOptions(closeness_past_range=0.0)
+
+
+def test_a_planted_point_moves_with_its_tracks_only_when_they_stand_out_of_their_noise():
+    # The biped standing, its tracks with 5 mm of noise. The median of a foot's
+    # residuals is then noise too (its standard error, 1.25 x 5 mm / sqrt(n)); moved by
+    # it, the planted foot would be held off where it stands for the whole phase. A
+    # foot whose tracks all stand 20 mm away (a dragged foot's) is moved by that.
+    from retarget.refine import anchors_from_tracks
+    from retarget.terms import PointTargets
+
+    m = biped()
+    T = 20
+    q = standing(T)
+    tracks, skin = _tracks_on(m, q, np.random.default_rng(4), n=60)
+    noisy = Tracks(
+        tracks.positions + np.random.default_rng(6).normal(0, 0.005, tracks.positions.shape),
+        fps=FPS,
+    )
+    problem, info = build_problem(m, q, FPS, tracks=noisy, skin=skin, options=QUIET)
+    term = next(t for t in problem.terms if isinstance(t, PointTargets) and t.name == "tracks")
+    term.prepare(Sweep(m, threads=1)(q, jac=False))
+    s = info["contacts"]
+    assert len(s.chains()) == 2
+    kept = anchors_from_tracks(m, q, s, term, min_z=3.0)
+    assert np.array_equal(kept.anchor, s.anchor)
+    moved = anchors_from_tracks(m, q, s, term, min_z=None)  # every chain moved by noise
+    assert np.abs(moved.anchor - s.anchor)[s.pin].max() > 1e-4
+    # The left foot's tracks 20 mm along x.
+    left = skin.joints[:, 0] + 1 == m.body("foot_l").id  # skin joint j: body j + 1
+    assert left.sum() >= 3
+    shifted = noisy.positions.copy()
+    shifted[:, left] += [0.02, 0.0, 0.0]
+    problem, info = build_problem(
+        m, q, FPS, tracks=Tracks(shifted, fps=FPS), skin=skin, options=QUIET
+    )
+    term = next(t for t in problem.terms if isinstance(t, PointTargets) and t.name == "tracks")
+    term.prepare(Sweep(m, threads=1)(q, jac=False))
+    out = anchors_from_tracks(m, q, s, term, min_z=3.0)
+    d = out.anchor - s.anchor
+    col = list(s.names).index("foot_l")
+    on = s.pin[:, col]
+    assert np.allclose(d[on, col, 0], 0.02, atol=0.003) and np.abs(d[on, col, 1]).max() < 0.003
+    others = np.ones(len(s.names), bool)
+    others[col] = False
+    assert np.array_equal(out.anchor[:, others], s.anchor[:, others])
+    assert RefineOptions().anchor_min_z == 3.0
+
+
+def test_contacts_after_a_first_pass_are_detected_on_the_input_where_it_can_be_trusted():
+    # The biped sunk 0.2 m in frames 8-11 and its left knee bent away from its tracks
+    # in frames 16-20 (agreement is a median over 5 frames: one frame alone is
+    # noise): those frames, and one either side, come from the first pass; the others
+    # are the input's own.
+    from retarget.refine import detection_reference
+    from retarget.terms import PointTargets
+
+    m = biped()
+    T = 24
+    q = standing(T)
+    tracks, skin = _tracks_on(m, q, np.random.default_rng(3))
+    bad = q.copy()
+    bad[8:12, 2] -= 0.2
+    bad[16:21, m.joint("knee_l").qposadr[0]] = 1.0
+    first = q.copy()
+    first[:, 0] += 1.0  # marks the frames taken from it
+    problem, _ = build_problem(m, bad, FPS, tracks=tracks, skin=skin, options=QUIET)
+    term = next(t for t in problem.terms if isinstance(t, PointTargets) and t.name == "tracks")
+    term.prepare(Sweep(m, threads=1)(bad, jac=False))
+    geometry = GeometryPoints.from_model(m)
+    out = detection_reference(m, bad, first, FPS, term, geometry, 0.0, 0.024)
+    from_first = np.flatnonzero(out[:, 0] > 0.5)
+    assert from_first.tolist() == [7, 8, 9, 10, 11, 12, 15, 16, 17, 18, 19, 20, 21]
+    keep = np.setdiff1d(np.arange(T), from_first)
+    assert np.array_equal(out[keep], bad[keep])
+    assert np.array_equal(out[from_first], first[from_first])
