@@ -1166,11 +1166,6 @@ class JointLimits(Constraint):
     name = "joint_limits"
     equality = False
     projected = True
-    # Not in the working set for being at the bound: the projection keeps every iterate
-    # inside, and a row in the working set damps every step off its bound (a knee
-    # projected onto its bound stayed there with its tracks 0.2 rad away). A row joins
-    # when a step would cross its bound grossly, or keeps its place with a multiplier.
-    activation = 0.0
 
     def __init__(self, model: mujoco.MjModel, *, scale: float = 1e-3) -> None:
         self.model = model

@@ -46,9 +46,9 @@ Constraints: augmented Lagrangian with a growing working set
     factorisation, at most ``max_expansions`` times); others wait for the next
     linearisation. Joint limits are also enforced exactly by projection after every
     step (:meth:`Constraint.project`); they join mid-iteration only for gross
-    violations, and not at the linearisation for lying at their bound
-    (``JointLimits.activation`` 0). Multipliers restart at 0 at every linearisation
-    (``warm_multipliers``).
+    violations; at a linearisation, those at their bound that the objective's descent
+    direction moves inside leave the working set (:meth:`_Solver._release_lifting`).
+    Multipliers restart at 0 at every linearisation (``warm_multipliers``).
 
 Step acceptance
     The merit is the objective plus every candidate row's AL term at the iteration's
@@ -1134,6 +1134,8 @@ class _Group:
     rows: Rows
     lam: Array  # multipliers of all candidate rows (tolerance units)
     work: NDArray[np.bool_]  # rows in the working set
+    #: rows that left the working set at the linearisation (:meth:`_Solver._release_lifting`)
+    released: NDArray[np.bool_] | None = None
 
 
 class _Multipliers:
@@ -1266,6 +1268,36 @@ class _Solver:
             groups.append(_Group(con, rows, lam, work))
         self.timing["linearize"] += time.perf_counter() - t0
         return ne, f, groups
+
+    def _release_lifting(self, ne: NormalEquations, groups: list[_Group]) -> None:
+        """Rows of projected constraints (joint limits) that are met, in the working
+        set, and that the objective's descent direction ``−g`` moves inside (``â·g <
+        0``) leave it: they are not binding. In the working set, a row's curvature
+        damps every step off its bound, and a knee projected onto its lower bound
+        stayed there with its tracks 0.2 rad away. Rows the step then crosses grossly
+        join again at the usual ``expand_tol`` (other rows may push the joint there:
+        a bird's leg held out of its body by self-collision rows)."""
+        cand = [
+            g
+            for g in groups
+            if g.con.projected and not g.con.equality and g.rows.body is None and np.any(g.work)
+        ]
+        if not cand:
+            return
+        # The twist-space part mapped to dofs on a copy: assembly consumes it later.
+        grad = ne.g + self.tree.gradient_to_dof(ne.gxi.copy(), self._cdof)
+        for g in cand:
+            r = g.rows
+            d = r.dof
+            ok = d >= 0  # type: ignore[operator]
+            fr = np.where(ok, r.dof_frame, 0)  # type: ignore[arg-type]
+            ag = np.sum(np.where(ok, r.coef * grad[fr, np.where(ok, d, 0)], 0.0), axis=1)  # type: ignore[operator, index]
+            off = g.work & (r.value >= 0.0) & (ag < 0.0)
+            if np.any(off):
+                g.work = g.work & ~off
+                g.released = off
+                key = f"released_{g.con.name}"
+                self.counts[key] = self.counts.get(key, 0) + int(off.sum())
 
     def _add_curvature(self, ne: NormalEquations, groups: list[_Group]) -> None:
         """Add ``μ Σ_ws â âᵀ`` of the working sets to the system being assembled."""
@@ -1423,6 +1455,7 @@ class _Solver:
         free = np.flatnonzero(~self.p.frozen)  # type: ignore[operator]
         fixed = self.fixed
         mu = self.o.penalty
+        self._release_lifting(ne, groups)
         # One assembly: objective and working-set curvature.
         self._add_curvature(ne, groups)
         Mf, g0f = ne.assemble(self._cdof)
@@ -1473,6 +1506,10 @@ class _Solver:
                     # projection takes the rest.
                     tol = self.o.expand_tol * (50.0 if grp.con.projected else 1.0)
                     new = ~grp.work & (c < -tol)
+                    if grp.released is not None:
+                        # Released at their bound, and crossed after all (other rows push
+                        # the joint there): back at the usual tolerance.
+                        new |= grp.released & ~grp.work & (c < -self.o.expand_tol)
                     if not np.any(new):
                         continue
                     t_new, a_new = self._add_rows_outer(M, grp, new, free, mu)

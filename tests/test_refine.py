@@ -33,7 +33,7 @@ from retarget.constraints import (
     PivotPoints,
 )
 from retarget.kinematics import PointSet
-from retarget.optimize import SolverOptions, Sweep, Tangent, solve
+from retarget.optimize import Sweep, Tangent, solve
 from retarget.refine import Keypoints, RefineOptions, build_problem, group_spans, refine
 
 FPS = 30.0
@@ -595,10 +595,6 @@ def test_windows_agree_with_one_window():
 
 
 def _windows_agree(m, q, close, move_tol):
-    # Iterations enough for both to converge: at the default 12 the nearly-L1 one
-    # stops short in one piece and in windows alike, and two unconverged objectives
-    # differ by the path (1.2 % with joint limits out of the working set at their bound).
-    close = {**close, "solver": SolverOptions(max_iterations=40)}
     one = refine(m, q, FPS, options=replace(QUIET, **close))
     f_one = sum(one.objective_after.values())
     jerk_one = np.abs(np.diff(np.diff(one.qpos[:, 7:], axis=0), n=2, axis=0)).max()
@@ -878,8 +874,8 @@ def test_a_joint_at_its_bound_leaves_it_when_its_tracks_pull_it_inside():
     # 10-30, while its exact tracks swing it between 0.05 and 0.35 rad. The bound's
     # row was in the working set at every linearisation (within the activation of
     # its bound), and its curvature damped every step off it: the knee stayed at 0,
-    # 0.2 rad from its tracks on average. Joint limits now join the working set only
-    # when a step would cross them.
+    # 0.2 rad from its tracks on average. A joint-limit row that the objective's
+    # descent direction moves inside now leaves the working set.
     m, q, knee = _swinging_knee()
     tracks, skin = _knee_tracks(q)
     opt = replace(QUIET, contacts=False, floor_constraint=False)
@@ -888,6 +884,7 @@ def test_a_joint_at_its_bound_leaves_it_when_its_tracks_pull_it_inside():
         bad[10:30, knee] = v
         res = refine(m, bad, FPS, tracks=tracks, skin=skin, options=opt)
         assert np.abs(res.qpos[10:30, knee] - q[10:30, knee]).mean() < 0.02  # 0.008 measured
+        assert res.solver["released_joint_limits"] >= 20  # the 20 frames' lower-bound rows
         assert JointLimits(m).max_violation(res.qpos) <= 1e-9
 
 
