@@ -47,7 +47,14 @@ model's ``act_phys_scale``, about a leg length):
   1000-frame fox, sunk into the floor) it needs 1.1× the Gauss–Newton iterations (47
   against 42; IRLS converges linearly towards a kink), 99 frames/s against 106. A
   threshold of 0.75σ held the fox's limb in its body (``selfpen``
-  22 mm); 0.005 s at 0.125σ broke the CMU ``selfpen`` track goal;
+  22 mm); 0.005 s at 0.125σ broke the CMU ``selfpen`` track goal. With tracks, where
+  the input is past a joint's range, that joint's closeness scale is 10× wider
+  (``closeness_past_range``): the reference there is the input projected onto the
+  range, a guess (a ball joint's projection keeps the artifact's axis; the
+  benchmark's bird foot twisted past its cone ended 0.3–0.8 rad from its ground
+  truth). On the benchmark: horse ``limit`` 2.27 → 1.96 mm, snake ``limit`` 2.64 →
+  1.44, CMU ``selfpen`` 2.05 → 0.96; fox ``selfpen`` 6.92 → 7.30 (3× and 30× were
+  no better over the rows);
 - smoothness: a second-order low pass at 6 Hz of each dof relative to its data weight
   (the diagonal of the tracks' and a least-squares closeness' Gauss–Newton Hessian at
   0.05 s, :func:`data_weight`, ``smooth_closeness_rel``; relative to the stiff sparse
@@ -94,6 +101,13 @@ model's ``act_phys_scale``, about a leg length):
   42 Gauss–Newton iterations);
 - windows of 64 frames overlapping by 16 (:mod:`retarget.windows`), two chains of them
   solved at once on two cores;
+- an input sunk far into the floor (``redetect_depth_rel``) has its contacts detected
+  after a first pass without contacts; with tracks, on the input's own frames where
+  it is not sunk below the contact height and agrees with its tracks, and on the first
+  pass's elsewhere (:func:`detection_reference`): detected on the noisy first pass
+  everywhere, the bird's toe was planted while still landing, 30–39 mm from its
+  ground truth, in frames its artifact never touched (bird ``limit`` 2.60 → 2.37 mm
+  in a run with the anchor test and without the looser closeness);
 - an input whose bodies already interpenetrate is first refined without the
   self-collision constraint (the tracks pull the limb out; held apart from the start
   it could not pass the bodies in its way), then with it from there, the tracks'
