@@ -54,7 +54,14 @@ model's ``act_phys_scale``, about a leg length):
   benchmark's bird foot twisted past its cone ended 0.3–0.8 rad from its ground
   truth). On the benchmark: horse ``limit`` 2.27 → 1.96 mm, snake ``limit`` 2.64 →
   1.44, CMU ``selfpen`` 2.05 → 0.96; fox ``selfpen`` 6.92 → 7.30 (3× and 30× were
-  no better over the rows);
+  no better over the rows). Where the input may be trusted instead (it agrees with
+  its tracks to within their noise, does not jitter and is inside its ranges: where
+  the smoothness keeps its accelerations, :func:`retarget.terms.smoothness_target`),
+  the closeness is stiffer (``closeness_trusted``): there the tracks' noise is all
+  they would move it by. On the benchmark the clean rows' MPJPE fell by a quarter to a
+  half (fox 1.19 → 0.75 mm at 3×, spider 1.24 → 0.63), and horse ``selfpen`` and bird
+  ``float`` met their goals; without the jitter test in the mask, the jittered rows'
+  jerk doubled (fox 704 → 1292 rad/s³);
 - smoothness: a second-order low pass at 6 Hz of each dof relative to its data weight
   (the diagonal of the tracks' and a least-squares closeness' Gauss–Newton Hessian at
   0.05 s, :func:`data_weight`, ``smooth_closeness_rel``; relative to the stiff sparse
@@ -208,7 +215,12 @@ class RefineOptions:
         input bent far from them), ``closeness_past_range`` (with tracks, where the
         input is past a joint's range the closeness scale of that joint's dofs is this
         many times larger: the reference there is the input projected onto the range,
-        a guess; None: as elsewhere), ``smooth_cutoff_hz`` (None: no
+        a guess; None: as elsewhere), ``closeness_trusted`` (with tracks and
+        ``smooth_relative``, where the input may be trusted, the closeness scale is this
+        many times smaller: where it agrees with its tracks to within their noise, does
+        not jitter and is inside its joint ranges, the mask of
+        :func:`retarget.terms.smoothness_target`; None: as elsewhere),
+        ``smooth_cutoff_hz`` (None: no
         smoothness), ``smooth_closeness_rel`` (None: the smoothness is relative to the
         closeness itself, as :meth:`least_squares` sets; a scale: to a least-squares
         closeness at that scale, its rotations capped at ``closeness_max_rad`` times it
@@ -271,6 +283,7 @@ class RefineOptions:
     closeness_max_rad: float = 0.01
     closeness_huber: float | None = 0.25
     closeness_past_range: float | None = 10.0
+    closeness_trusted: float | None = 3.0
     smooth_cutoff_hz: float | None = 6.0
     smooth_closeness_rel: float | None = 0.05
     smooth_relative: bool = True
@@ -323,6 +336,7 @@ class RefineOptions:
             "smooth_closeness_rel",
             "anchor_min_z",
             "closeness_past_range",
+            "closeness_trusted",
         ):
             v = getattr(self, name)
             if v is not None and not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
@@ -360,6 +374,7 @@ class RefineOptions:
             "closeness_max_rad": 0.05,
             "closeness_huber": 2.0,
             "smooth_closeness_rel": None,
+            "closeness_trusted": None,
         }
         return cls(**{**base, **overrides})
 
@@ -594,10 +609,35 @@ def build_problem(
         # There the projection is only a guess (a ball joint's keeps the artifact's
         # axis, and may lie a radian from the true pose): the tracks decide.
         sig_c = np.where(past, sig_c[None, :] * factor, sig_c[None, :])
-    data_terms = list(terms)
-    terms.append(Closeness(model, ref, sig_c, huber=opt.closeness_huber))
+    track_term = next(
+        (t for t in terms if isinstance(t, PointTargets) and t.name == "tracks"), None
+    )
+    cut = None
     if opt.smooth_cutoff_hz is not None and q.shape[0] >= 3:
         cut = min(opt.smooth_cutoff_hz, 0.45 * fps)
+    target = None
+    trusted = None
+    if cut is not None and opt.smooth_relative:
+        keep = None
+        if track_term is not None:
+            keep = input_agrees(model, q, fps, track_term)
+        if past is not None:
+            # A joint the projection moved was past its range: an artifact there.
+            keep = ~past if keep is None else keep & ~past
+        trusted = np.zeros((q.shape[0], model.nv), bool)
+        # Without tracks nothing corroborates the input's sharp content (jitter the
+        # jitter test misses would be kept): its accelerations low-passed instead.
+        target = smoothness_target(
+            model, ref, fps, cut, keep=keep, filtered=track_term is None, trusted_out=trusted
+        )
+    stiff = opt.closeness_trusted
+    if stiff is not None and track_term is not None and trusted is not None and trusted.any():
+        # Where the input agrees with its tracks to within their noise, does not jitter
+        # and is inside its ranges, the tracks' noise is all they would move it by.
+        sig_c = np.where(trusted, np.broadcast_to(sig_c, trusted.shape) / stiff, sig_c)
+    data_terms = list(terms)
+    terms.append(Closeness(model, ref, sig_c, huber=opt.closeness_huber))
+    if cut is not None:
         # Each dof is low-passed at the cut-off relative to everything that pulls it
         # (tracks, keypoints, closeness): the data weight per dof is the diagonal of
         # their Gauss–Newton Hessian at the input, so tracks' noise is filtered as
@@ -609,20 +649,6 @@ def build_problem(
         else:
             smooth_close = Closeness(model, ref, closeness_sigma(opt.smooth_closeness_rel))
             w = data_weight(model, q, [*data_terms, smooth_close])
-        target = None
-        if opt.smooth_relative:
-            track_term = next(
-                (t for t in terms if isinstance(t, PointTargets) and t.name == "tracks"), None
-            )
-            keep = None
-            if track_term is not None:
-                keep = input_agrees(model, q, fps, track_term)
-            if past is not None:
-                # A joint the projection moved was past its range: an artifact there.
-                keep = ~past if keep is None else keep & ~past
-            # Without tracks nothing corroborates the input's sharp content (jitter the
-            # jitter test misses would be kept): its accelerations low-passed instead.
-            target = smoothness_target(model, ref, fps, cut, keep=keep, filtered=track_term is None)
         terms.append(Smoothness(model, smoothness_sigma(1.0 / np.sqrt(w), fps, cut), target=target))
 
     cons: list[Constraint] = []

@@ -641,6 +641,7 @@ def smoothness_target(
     order: int = 4,
     keep: ArrayLike | None = None,
     filtered: bool = False,
+    trusted_out: NDArray[np.bool_] | None = None,
 ) -> Array:
     """(T, nv) the second differences of ``qpos`` (tangent, per frame²) where the motion
     may be trusted, 0 elsewhere: the target of :class:`Smoothness` that keeps a
@@ -676,6 +677,9 @@ def smoothness_target(
 
     Rows 0 and T−1 (no second difference there) are 0; a motion of fewer than 3
     frames gives all zeros.
+
+    ``trusted_out`` (T, nv) bool, filled in place when given: where the target is kept
+    (rows 0 and T−1 as their neighbours; all False for fewer than 3 frames).
     """
     from scipy.ndimage import maximum_filter1d, uniform_filter1d
     from scipy.signal import butter, sosfiltfilt, sosfreqz
@@ -686,6 +690,8 @@ def smoothness_target(
     if not (0 < cutoff_hz < fps / 2):
         raise InputError(f"cutoff must be in (0, fps/2 = {fps / 2:g}) Hz, got {cutoff_hz}")
     out = np.zeros((q.shape[0], model.nv))
+    if trusted_out is not None:
+        trusted_out[:] = False
     if q.shape[0] < 3:
         return out
     tan = Tangent(model)
@@ -712,6 +718,10 @@ def smoothness_target(
         jitter |= ~k[1:-1]
     jitter = maximum_filter1d(jitter.astype(np.uint8), win, axis=0, mode="nearest") > 0
     out[1:-1] = np.where(jitter, 0.0, low if filtered else dd)
+    if trusted_out is not None:
+        # Rows 0 and T−1 have no second difference: their neighbours' verdict.
+        trusted_out[1:-1] = ~jitter
+        trusted_out[0], trusted_out[-1] = ~jitter[0], ~jitter[-1]
     return out
 
 

@@ -905,11 +905,13 @@ def test_a_joint_past_its_range_follows_its_tracks_more_than_the_projected_input
         err[f] = float(np.abs(res.qpos[10:30, knee] - q[10:30, knee]).mean())
     assert RefineOptions().closeness_past_range == 10.0
     assert err[10.0] < 0.5 * err[None]
-    # Where no joint is past its range, the closeness is as before.
-    problem, _ = build_problem(m, q, FPS, tracks=tracks, skin=skin, options=QUIET)
+    # Where no joint is past its range, the closeness is as before (the trusted
+    # input's stiffer closeness off, to see this one alone).
+    alone = replace(QUIET, closeness_trusted=None)
+    problem, _ = build_problem(m, q, FPS, tracks=tracks, skin=skin, options=alone)
     (close,) = [t for t in problem.terms if t.name == "closeness"]
     assert close.sigma.ndim == 1
-    problem, _ = build_problem(m, bad, FPS, tracks=tracks, skin=skin, options=QUIET)
+    problem, _ = build_problem(m, bad, FPS, tracks=tracks, skin=skin, options=alone)
     (close,) = [t for t in problem.terms if t.name == "closeness"]
     dof = m.joint("knee_l").dofadr[0]
     assert np.allclose(close.sigma[10:30, dof], 10.0 * close.sigma[0, dof])
@@ -991,3 +993,53 @@ def test_contacts_after_a_first_pass_are_detected_on_the_input_where_it_can_be_t
     keep = np.setdiff1d(np.arange(T), from_first)
     assert np.array_equal(out[keep], bad[keep])
     assert np.array_equal(out[from_first], first[from_first])
+
+
+def test_a_trusted_input_is_held_closer_under_noisy_tracks_and_a_bent_knee_still_repaired():
+    """Where the input agrees with its tracks to within their noise, does not jitter
+    and is inside its ranges (where the smoothness keeps its accelerations), the
+    closeness is stiffer (``closeness_trusted``): 14 tracks with 5 mm of noise then move
+    the clean biped less (1.43 -> 1.11 mm at 2x, measured without contacts and floor,
+    which would move it too). A knee bent 0.4 rad away from its tracks is not trusted
+    there, and comes back closer than before (1.72 -> 1.40 mm)."""
+    m = biped()
+    T = 40
+    q = standing(T)
+    knee = m.joint("knee_r").qposadr[0]
+    q[:, knee] += 0.15 * np.sin(np.linspace(0, 2 * np.pi, T))
+    tracks, skin = _tracks_on(m, q, np.random.default_rng(7), n=14)
+    noisy = Tracks(
+        tracks.positions + np.random.default_rng(5).normal(0, 0.005, tracks.positions.shape),
+        fps=FPS,
+    )
+    bent = q.copy()
+    bent[10:30, knee] += 0.4
+    ids = np.arange(1, m.nbody)
+    truth = Sweep(m)(q, jac=False).xpos[:, ids]
+
+    def error(qq):
+        return float(np.linalg.norm(Sweep(m)(qq, jac=False).xpos[:, ids] - truth, axis=-1).mean())
+
+    stiff = RefineOptions().closeness_trusted
+    assert stiff is not None and stiff > 1.0
+    base = replace(QUIET, contacts=False, floor_constraint=False)
+    err = {}
+    for f in (None, stiff):
+        opt = replace(base, closeness_trusted=f)
+        for which, inp in (("clean", q), ("bent", bent)):
+            err[f, which] = error(refine(m, inp, FPS, tracks=noisy, skin=skin, options=opt).qpos)
+    assert err[stiff, "clean"] < 0.85 * err[None, "clean"]
+    assert err[stiff, "bent"] < err[None, "bent"]
+    assert err[stiff, "bent"] < 0.15 * error(bent)
+    # The scale: the plain one over the factor exactly where the smoothness target
+    # is kept, and not on the bent knee's frames.
+    problem, _ = build_problem(m, bent, FPS, tracks=noisy, skin=skin, options=base)
+    (close,) = [t for t in problem.terms if t.name == "closeness"]
+    plain, _ = build_problem(
+        m, bent, FPS, tracks=noisy, skin=skin, options=replace(base, closeness_trusted=None)
+    )
+    (ref,) = [t for t in plain.terms if t.name == "closeness"]
+    ratio = np.broadcast_to(ref.sigma, close.sigma.shape) / close.sigma
+    assert set(np.unique(ratio.round(12))) == {1.0, round(stiff, 12)}
+    assert np.all(ratio[10:30, m.joint("knee_r").dofadr[0]] == 1.0)
+    assert RefineOptions.least_squares().closeness_trusted is None
