@@ -814,19 +814,16 @@ def test_smoothness_is_relative_to_a_least_squares_closeness():
         RefineOptions(smooth_closeness_rel=0.0)
 
 
-def test_sparse_closeness_moves_a_clean_input_less_under_noisy_tracks_and_still_repairs():
-    """The default nearly-L1 closeness holds the input where its tracks agree with it
-    to within their noise (5 mm on 40 tracks), and still lets them pull a knee bent
-    0.4 rad back, better than RefineOptions.least_squares's least-squares one. Measured over
-    three noise seeds: clean 1.18 mm moved against the least-squares one's 1.45; bent
-    1.18–1.21 mm from the truth against 1.50–1.54 (input 11.35).
-    """
+def _noisy_knee_case(n: int = 40):
+    """(model, the biped swinging its right knee for 40 frames, the same with the knee
+    bent 0.4 rad more in frames 10-30, ``n`` tracks on it with 5 mm of noise, their skin,
+    error(qpos): mean body-origin distance to the swing, m)."""
     m = biped()
     T = 40
     q = standing(T)
     knee = m.joint("knee_r").qposadr[0]
     q[:, knee] += 0.15 * np.sin(np.linspace(0, 2 * np.pi, T))
-    tracks, skin = _tracks_on(m, q, np.random.default_rng(7))
+    tracks, skin = _tracks_on(m, q, np.random.default_rng(7), n=n)
     noise = np.random.default_rng(5).normal(0, 0.005, tracks.positions.shape)
     noisy = Tracks(tracks.positions + noise, fps=FPS)
     bent = q.copy()
@@ -837,6 +834,17 @@ def test_sparse_closeness_moves_a_clean_input_less_under_noisy_tracks_and_still_
     def error(qq):
         return float(np.linalg.norm(Sweep(m)(qq, jac=False).xpos[:, ids] - truth, axis=-1).mean())
 
+    return m, q, bent, noisy, skin, error
+
+
+def test_sparse_closeness_moves_a_clean_input_less_under_noisy_tracks_and_still_repairs():
+    """The default nearly-L1 closeness holds the input where its tracks agree with it
+    to within their noise (5 mm on 40 tracks), and still lets them pull a knee bent
+    0.4 rad back, better than RefineOptions.least_squares's least-squares one. Measured over
+    three noise seeds: clean 1.18 mm moved against the least-squares one's 1.45; bent
+    1.18–1.21 mm from the truth against 1.50–1.54 (input 11.35).
+    """
+    m, q, bent, noisy, skin, error = _noisy_knee_case()
     lsq = RefineOptions.least_squares(reports=False, window=None)
     err = {
         (name, which): error(refine(m, inp, FPS, tracks=noisy, skin=skin, options=o).qpos)
@@ -920,13 +928,22 @@ def test_a_joint_past_its_range_follows_its_tracks_more_than_the_projected_input
         RefineOptions(closeness_past_range=0.0)
 
 
+def _tracks_term(m, q, tracks, skin):
+    """(refine's track term on ``q``, prepared there; build_problem's info)."""
+    from retarget.terms import PointTargets
+
+    problem, info = build_problem(m, q, FPS, tracks=tracks, skin=skin, options=QUIET)
+    term = next(t for t in problem.terms if isinstance(t, PointTargets) and t.name == "tracks")
+    term.prepare(Sweep(m, threads=1)(q, jac=False))
+    return term, info
+
+
 def test_a_planted_point_moves_with_its_tracks_only_when_they_stand_out_of_their_noise():
     # The biped standing, its tracks with 5 mm of noise. The median of a foot's
     # residuals is then noise too (its standard error, 1.25 x 5 mm / sqrt(n)); moved by
     # it, the planted foot would be held off where it stands for the whole phase. A
     # foot whose tracks all stand 20 mm away (a dragged foot's) is moved by that.
     from retarget.refine import anchors_from_tracks
-    from retarget.terms import PointTargets
 
     m = biped()
     T = 20
@@ -936,9 +953,7 @@ def test_a_planted_point_moves_with_its_tracks_only_when_they_stand_out_of_their
         tracks.positions + np.random.default_rng(6).normal(0, 0.005, tracks.positions.shape),
         fps=FPS,
     )
-    problem, info = build_problem(m, q, FPS, tracks=noisy, skin=skin, options=QUIET)
-    term = next(t for t in problem.terms if isinstance(t, PointTargets) and t.name == "tracks")
-    term.prepare(Sweep(m, threads=1)(q, jac=False))
+    term, info = _tracks_term(m, q, noisy, skin)
     s = info["contacts"]
     assert len(s.chains()) == 2
     kept = anchors_from_tracks(m, q, s, term, min_z=3.0)
@@ -950,11 +965,7 @@ def test_a_planted_point_moves_with_its_tracks_only_when_they_stand_out_of_their
     assert left.sum() >= 3
     shifted = noisy.positions.copy()
     shifted[:, left] += [0.02, 0.0, 0.0]
-    problem, info = build_problem(
-        m, q, FPS, tracks=Tracks(shifted, fps=FPS), skin=skin, options=QUIET
-    )
-    term = next(t for t in problem.terms if isinstance(t, PointTargets) and t.name == "tracks")
-    term.prepare(Sweep(m, threads=1)(q, jac=False))
+    term, _ = _tracks_term(m, q, Tracks(shifted, fps=FPS), skin)
     out = anchors_from_tracks(m, q, s, term, min_z=3.0)
     d = out.anchor - s.anchor
     col = list(s.names).index("foot_l")
@@ -972,7 +983,6 @@ def test_contacts_after_a_first_pass_are_detected_on_the_input_where_it_can_be_t
     # noise): those frames, and one either side, come from the first pass; the others
     # are the input's own.
     from retarget.refine import detection_reference
-    from retarget.terms import PointTargets
 
     m = biped()
     T = 24
@@ -983,9 +993,7 @@ def test_contacts_after_a_first_pass_are_detected_on_the_input_where_it_can_be_t
     bad[16:21, m.joint("knee_l").qposadr[0]] = 1.0
     first = q.copy()
     first[:, 0] += 1.0  # marks the frames taken from it
-    problem, _ = build_problem(m, bad, FPS, tracks=tracks, skin=skin, options=QUIET)
-    term = next(t for t in problem.terms if isinstance(t, PointTargets) and t.name == "tracks")
-    term.prepare(Sweep(m, threads=1)(bad, jac=False))
+    term, _ = _tracks_term(m, bad, tracks, skin)
     geometry = GeometryPoints.from_model(m)
     out = detection_reference(m, bad, first, FPS, term, geometry, 0.0, 0.024)
     from_first = np.flatnonzero(out[:, 0] > 0.5)
@@ -1002,24 +1010,7 @@ def test_a_trusted_input_is_held_closer_under_noisy_tracks_and_a_bent_knee_still
     the clean biped less (1.43 -> 1.11 mm at 2x, measured without contacts and floor,
     which would move it too). A knee bent 0.4 rad away from its tracks is not trusted
     there, and comes back closer than before (1.72 -> 1.40 mm)."""
-    m = biped()
-    T = 40
-    q = standing(T)
-    knee = m.joint("knee_r").qposadr[0]
-    q[:, knee] += 0.15 * np.sin(np.linspace(0, 2 * np.pi, T))
-    tracks, skin = _tracks_on(m, q, np.random.default_rng(7), n=14)
-    noisy = Tracks(
-        tracks.positions + np.random.default_rng(5).normal(0, 0.005, tracks.positions.shape),
-        fps=FPS,
-    )
-    bent = q.copy()
-    bent[10:30, knee] += 0.4
-    ids = np.arange(1, m.nbody)
-    truth = Sweep(m)(q, jac=False).xpos[:, ids]
-
-    def error(qq):
-        return float(np.linalg.norm(Sweep(m)(qq, jac=False).xpos[:, ids] - truth, axis=-1).mean())
-
+    m, q, bent, noisy, skin, error = _noisy_knee_case(n=14)
     stiff = RefineOptions().closeness_trusted
     assert stiff is not None and stiff > 1.0
     base = replace(QUIET, contacts=False, floor_constraint=False)
