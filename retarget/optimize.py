@@ -1274,9 +1274,10 @@ class _Solver:
         set, and that the objective's descent direction ``−g`` moves inside (``â·g <
         0``) leave it: they are not binding. In the working set, a row's curvature
         damps every step off its bound, and a knee projected onto its lower bound
-        stayed there with its tracks 0.2 rad away. Rows the step then crosses grossly
-        join again at the usual ``expand_tol`` (other rows may push the joint there:
-        a bird's leg held out of its body by self-collision rows)."""
+        stayed there with its tracks 0.2 rad away. A released row that the step then
+        crosses by more than ``expand_tol`` joins again (not only past the 50× of other
+        projected rows): other rows may push the joint there, as self-collision rows
+        held a bird's leg out of its body."""
         cand = [
             g
             for g in groups
