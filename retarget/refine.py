@@ -609,9 +609,7 @@ def build_problem(
         # There the projection is only a guess (a ball joint's keeps the artifact's
         # axis, and may lie a radian from the true pose): the tracks decide.
         sig_c = np.where(past, sig_c[None, :] * factor, sig_c[None, :])
-    track_term = next(
-        (t for t in terms if isinstance(t, PointTargets) and t.name == "tracks"), None
-    )
+    track_term = _tracks_in(terms)
     cut = None
     if opt.smooth_cutoff_hz is not None and q.shape[0] >= 3:
         cut = min(opt.smooth_cutoff_hz, 0.45 * fps)
@@ -861,6 +859,11 @@ def input_agrees(
     return body_ok[:, model.dof_bodyid]
 
 
+def _tracks_in(terms: Any) -> PointTargets | None:
+    """The track term among ``terms`` (None without tracks)."""
+    return next((t for t in terms if isinstance(t, PointTargets) and t.name == "tracks"), None)
+
+
 def detection_reference(
     model: mujoco.MjModel,
     qpos: Array,
@@ -870,6 +873,8 @@ def detection_reference(
     geometry: GeometryPoints,
     floor: float,
     depth: float,
+    *,
+    lowest: Array | None = None,
 ) -> Array:
     """(T, nq) the pose to detect contacts on after a first pass without contacts
     (``first``, (T, nq)) of an input ``qpos`` sunk deep into the floor: the input's
@@ -882,8 +887,12 @@ def detection_reference(
     differences). The first pass follows the tracks' noise: on the benchmark's bird
     whose left foot was twisted past its range for 40 frames, contacts detected on it
     everywhere planted a toe still landing at 9 mm/frame in frames the artifact never
-    touched, and the foot ended 30–39 mm from the ground truth there."""
-    low = geometry.lowest(_frames_at(model, qpos)).min(axis=1)
+    touched, and the foot ended 30–39 mm from the ground truth there.
+
+    ``lowest``: ``geometry.lowest`` at ``qpos`` (T, G), when the caller has it."""
+    if lowest is None:
+        lowest = geometry.lowest(_frames_at(model, qpos))
+    low = lowest.min(axis=1)
     bad = floor - low > depth
     bad |= ~input_agrees(model, qpos, fps, tracks).all(axis=1)
     bad = np.convolve(bad.astype(float), np.ones(3), "same") > 0
@@ -1323,10 +1332,7 @@ def refine(
                 options=replace(opt, reports=False, self_collision=False, progress=False),
             )
             contact_ref = first.qpos
-            term = next(
-                (t for t in problem.terms if isinstance(t, PointTargets) and t.name == "tracks"),
-                None,
-            )
+            term = _tracks_in(problem.terms)
             if term is not None:
                 contact_ref = detection_reference(
                     model,
@@ -1337,6 +1343,7 @@ def refine(
                     geometry,
                     float(info["floor"]),
                     opt.contact.height_rel * float(info["scale"]),
+                    lowest=low,
                 )
             redetect_s = float(first.solver["solve_s"])
             schedule = ContactSchedule.detect(
@@ -1378,7 +1385,8 @@ def refine(
     if anchors == "tracks" and schedule is not None and len(schedule.bodies) and tracks is not None:
         # The input's own foot position may be the artifact (a dragged foot): move each
         # planted point by what its limb's tracks say.
-        term = next(t for t in problem.terms if isinstance(t, PointTargets) and t.name == "tracks")
+        term = _tracks_in(problem.terms)
+        assert term is not None  # tracks were given
         # Slides first: a phase let go ends its chain, and each chain gets its own shift.
         # Both steps read the same residuals (the schedule's groups and the pose do not
         # change in between).
