@@ -283,7 +283,7 @@ class RefineOptions:
     closeness_max_rad: float = 0.01
     closeness_huber: float | None = 0.25
     closeness_past_range: float | None = 10.0
-    closeness_trusted: float | None = 3.0
+    closeness_trusted: float | None = 10.0
     smooth_cutoff_hz: float | None = 6.0
     smooth_closeness_rel: float | None = 0.05
     smooth_relative: bool = True
@@ -996,7 +996,7 @@ def anchors_from_tracks(
     is itself noise: on the benchmark's fox, one to two tracks on a paw over 8–20
     frames give shifts of 1–3 mm (and 10 mm from a single one), which the hard
     contact rows then held for the whole phase."""
-    _, res, seen, limb = limbs or _limb_residuals(model, qpos, schedule, tracks)
+    fr, res, seen, limb = limbs or _limb_residuals(model, qpos, schedule, tracks)
     anchor = schedule.anchor.copy()
     if min_z is not None:
         # The tracks' horizontal noise over the whole clip: the floor of a chain's own
@@ -1009,8 +1009,18 @@ def anchors_from_tracks(
         ks = limb[int(schedule.group[chain[0][0]])]  # type: ignore[index]
         if not len(ks):
             continue
-        a, e = min(p[1] for p in chain), max(p[2] for p in chain)
-        r = res[a:e][:, ks, :2][seen[a:e][:, ks]]
+        # Each sample: where a track says the planted point is (its position at
+        # ``qpos`` plus the residual), less the anchor. The input's point may slide
+        # within the phase (a dragged foot, whose tracks may be seen only while the
+        # drag is small): the residual alone then measures the drag at that frame,
+        # not the anchor's offset.
+        parts = []
+        for b, pa, pe in chain:
+            t = np.arange(pa, pe)
+            x = fr.points(t, np.full(pe - pa, schedule.bodies[b]), schedule.local[pa:pe, b])
+            d = x[:, :2] - anchor[pa:pe, b, :2]
+            parts.append((res[pa:pe][:, ks, :2] + d[:, None, :])[seen[pa:pe][:, ks]])
+        r = np.concatenate(parts)
         if len(r):
             shift = np.median(r, axis=0)
             if min_z is not None:

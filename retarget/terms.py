@@ -666,7 +666,7 @@ def smoothness_target(
 
     ``keep`` (T, nv) bool or None: where the motion may be trusted at all (the input
     agreeing with its tracks, :func:`retarget.refine.input_agrees`); the target is 0
-    within a window of where it is False.
+    where it is False in the frame or either one beside it.
 
     ``filtered``: the second differences low-passed at the cut-off (the same
     Butterworth) instead, for a motion that nothing else corroborates. Jitter too
@@ -711,12 +711,17 @@ def smoothness_target(
     p_low = uniform_filter1d(low**2, win, axis=0, mode="nearest")
     p_high = uniform_filter1d((dd - low) ** 2, win, axis=0, mode="nearest")
     jitter = kappa * p_high > JITTER_SHARE * p_low
+    jitter = maximum_filter1d(jitter.astype(np.uint8), win, axis=0, mode="nearest") > 0
     if keep is not None:
         k = np.asarray(keep, dtype=bool)
         if k.shape != (q.shape[0], model.nv):
             raise InputError(f"keep must be ({q.shape[0]}, {model.nv}), got {k.shape}")
-        jitter |= ~k[1:-1]
-    jitter = maximum_filter1d(jitter.astype(np.uint8), win, axis=0, mode="nearest") > 0
+        # A second difference reads its frame and the two beside it: it is dropped
+        # where any of the three is not trusted, and no further. (Widened over the
+        # jitter test's one-second window, as up to this version, it was dropped around
+        # a dragged foot too: the benchmark's galloping horse then had its swing hoof
+        # smoothed, 13-40 mm off the ground truth in frames the artifact never touched.)
+        jitter |= maximum_filter1d((~k).astype(np.uint8), 3, axis=0, mode="nearest")[1:-1] > 0
     out[1:-1] = np.where(jitter, 0.0, low if filtered else dd)
     if trusted_out is not None:
         # Rows 0 and T−1 have no second difference: their neighbours' verdict.
