@@ -1012,7 +1012,10 @@ class SolverOptions:
         lowers the violation (``stats["relaxations"]``).
     ftol : relative decrease of the merit, or relative change of the objective with no
         dof moving more than ``xtol``, below which (with constraints met) the solve
-        stops.
+        stops. 5e-3: on the refine benchmark's speed case (fox, 1000 frames, 21
+        windows) 1e-3 took a fifth iteration in most windows for the last 0.5 % of the
+        merit (98 iterations against 73), and the quality rows moved by at most
+        0.04 mm MPJPE (bench_refine.py, fox, horse and bird).
     xtol : largest step (rad, or m for translations) of a converged iteration.
     ctol : constraint violation in tolerance units that counts as met.
     max_backtracks : step halvings before a step is given up. 8: the shortest step
@@ -1061,7 +1064,7 @@ class SolverOptions:
     inner_iterations: int = 8
     inner_tol: float = 1e-2
     activation: float = 0.5
-    ftol: float = 1e-3
+    ftol: float = 5e-3
     xtol: float = 0.05
     ctol: float = 0.5
     max_backtracks: int = 8

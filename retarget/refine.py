@@ -75,8 +75,9 @@ model's ``act_phys_scale``, about a leg length):
   for it (0.28 mm now). With tracks, the accelerations as they are, not low-passed:
   a low-passed target took a landing foot's content above the cut-off away (the
   bird's feet 20–35 mm off at every step); without tracks, nothing corroborates that
-  content, and they are low-passed at the cut-off. Where the input jitters,
-  disagrees with its tracks (:func:`input_agrees`) or is past a joint's range, its
+  content, and they are low-passed at the cut-off. Where the input jitters (over the
+  jitter test's one-second window), disagrees with its tracks (:func:`input_agrees`;
+  in those frames and the one either side) or is past a joint's range, its
   accelerations are no target;
 - contacts detected on the input (:meth:`ContactSchedule.detect`), planted points
   moved by their limb's tracks (:func:`anchors_from_tracks`) where the shift stands
@@ -984,10 +985,16 @@ def anchors_from_tracks(
     min_z: float | None = None,
 ) -> ContactSchedule:
     """``schedule`` with each chain of planted points (:meth:`ContactSchedule.chains`)
-    moved by the median horizontal residual (target − prediction at ``qpos``) of the
-    tracks on its limb end, over the chain's frames (tracks as in
-    :func:`_limb_residuals`, whose result ``limbs`` may pass when it is at hand); a
-    chain without tracks keeps its anchors.
+    moved to where the tracks on its limb end put it: by the median, over the chain's
+    frames and those tracks, of the horizontal residual (target − prediction at
+    ``qpos``) plus the planted point's own offset from its anchor at ``qpos`` in that
+    frame (tracks as in :func:`_limb_residuals`, whose result ``limbs`` may pass when
+    it is at hand); a chain without tracks keeps its anchors. The point's offset
+    counts because the input may slide within a phase: the benchmark's horse has a
+    hoof dragged 66 mm over its phase and its tracks seen only in the first 9 frames,
+    where the drag is 0–25 mm. Their residuals alone moved the anchor (the input's
+    point at the middle frame, 30 mm off) by 4 mm, under the noise test below, and
+    the hoof was held 31 mm from the ground truth for the whole phase (5 mm now).
 
     ``min_z``: a chain is moved only when the norm of its shift's two horizontal
     z-scores is at least this (each axis against the median's standard error,

@@ -1034,3 +1034,36 @@ def test_a_trusted_input_is_held_closer_under_noisy_tracks_and_a_bent_knee_still
     assert set(np.unique(ratio.round(12))) == {1.0, round(stiff, 12)}
     assert np.all(ratio[10:30, m.joint("knee_r").dofadr[0]] == 1.0)
     assert RefineOptions.least_squares().closeness_trusted is None
+
+
+def test_a_sliding_planted_point_is_anchored_where_its_tracks_are_seen():
+    # The biped slides 2 mm/frame along x (a dragged foot's input) while its exact
+    # tracks stand still, and the left foot's tracks are seen only in the phase's
+    # first half. Each sample says where the planted point is: the input's point at
+    # that frame plus the residual there. The residual alone (as up to this version)
+    # measured the slide at the frames the tracks were seen (~9 mm) instead of the
+    # anchor's offset (~19 mm, the input's position at the phase's middle frame).
+    from retarget.refine import anchors_from_tracks
+
+    m = biped()
+    T = 20
+    q = standing(T)
+    tracks, skin = _tracks_on(m, q, np.random.default_rng(4), n=60)
+    slid = q.copy()
+    slid[:, 0] += 0.002 * np.arange(T)
+    left = skin.joints[:, 0] + 1 == m.body("foot_l").id  # skin joint j: body j + 1
+    assert left.sum() >= 3
+    vis = np.ones(tracks.positions.shape[:2], bool)
+    vis[T // 2 :, left] = False
+    term, info = _tracks_term(m, slid, Tracks(tracks.positions, vis, fps=FPS), skin)
+    s = info["contacts"]
+    truth = Sweep(m, threads=1)(q, jac=False)
+    out = anchors_from_tracks(m, slid, s, term, min_z=3.0)
+    for name in ("foot_l", "foot_r"):
+        col = list(s.names).index(name)
+        on = np.flatnonzero(s.pin[:, col])
+        assert len(on) >= T // 2
+        b = np.full(len(on), s.bodies[col])
+        at = truth.points(on, b, s.local[on, col])[:, :2]
+        assert np.abs(s.anchor[on, col, :2] - at).max() > 0.015  # the input's, ~19 mm off
+        assert np.abs(out.anchor[on, col, :2] - at).max() < 1e-3
