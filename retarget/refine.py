@@ -59,9 +59,11 @@ model's ``act_phys_scale``, about a leg length):
   the smoothness keeps its accelerations, :func:`retarget.terms.smoothness_target`),
   the closeness is stiffer (``closeness_trusted``): there the tracks' noise is all
   they would move it by. On the benchmark the clean rows' MPJPE fell by a quarter to a
-  half (fox 1.19 → 0.75 mm at 3×, spider 1.24 → 0.63), and horse ``selfpen`` and bird
-  ``float`` met their goals; without the jitter test in the mask, the jittered rows'
-  jerk doubled (fox 704 → 1292 rad/s³);
+  half at 3× (fox 1.19 → 0.75 mm, spider 1.24 → 0.63), and horse ``selfpen`` and bird
+  ``float`` met their goals; at 10× (the default) fox 0.75 → 0.47, horse 1.15 → 0.87,
+  and CMU ``skate`` met its goal; at 20× snake ``skate`` missed its track goal. Without
+  the jitter test in the mask, the jittered rows' jerk doubled (fox 704 → 1292
+  rad/s³);
 - smoothness: a second-order low pass at 6 Hz of each dof relative to its data weight
   (the diagonal of the tracks' and a least-squares closeness' Gauss–Newton Hessian at
   0.05 s, :func:`data_weight`, ``smooth_closeness_rel``; relative to the stiff sparse

@@ -1007,9 +1007,10 @@ def test_a_trusted_input_is_held_closer_under_noisy_tracks_and_a_bent_knee_still
     """Where the input agrees with its tracks to within their noise, does not jitter
     and is inside its ranges (where the smoothness keeps its accelerations), the
     closeness is stiffer (``closeness_trusted``): 14 tracks with 5 mm of noise then move
-    the clean biped less (1.43 -> 1.11 mm at 2x, measured without contacts and floor,
-    which would move it too). A knee bent 0.4 rad away from its tracks is not trusted
-    there, and comes back closer than before (1.72 -> 1.40 mm)."""
+    the clean biped less (1.43 -> 0.91 mm at 3x, 0.24 at the default 10x, measured
+    without contacts and floor, which would move it too). A knee bent 0.4 rad away
+    from its tracks (11.35 mm) is not trusted there, and comes back closer than
+    without it (1.76 -> 1.24 mm at 3x, 0.63 at 10x)."""
     m, q, bent, noisy, skin, error = _noisy_knee_case(n=14)
     stiff = RefineOptions().closeness_trusted
     assert stiff is not None and stiff > 1.0
@@ -1019,8 +1020,8 @@ def test_a_trusted_input_is_held_closer_under_noisy_tracks_and_a_bent_knee_still
         opt = replace(base, closeness_trusted=f)
         for which, inp in (("clean", q), ("bent", bent)):
             err[f, which] = error(refine(m, inp, FPS, tracks=noisy, skin=skin, options=opt).qpos)
-    assert err[stiff, "clean"] < 0.85 * err[None, "clean"]
-    assert err[stiff, "bent"] < err[None, "bent"]
+    assert err[stiff, "clean"] < 0.5 * err[None, "clean"]
+    assert err[stiff, "bent"] < 0.6 * err[None, "bent"]
     assert err[stiff, "bent"] < 0.15 * error(bent)
     # The scale: the plain one over the factor exactly where the smoothness target
     # is kept, and not on the bent knee's frames.
