@@ -1014,8 +1014,8 @@ class SolverOptions:
         dof moving more than ``xtol``, below which (with constraints met) the solve
         stops. 5e-3: on the refine benchmark's speed case (fox, 1000 frames, 21
         windows) 1e-3 took a fifth iteration in most windows for the last 0.5 % of the
-        merit (98 iterations against 73), and the quality rows moved by at most
-        0.04 mm MPJPE (bench_refine.py, fox, horse and bird).
+        merit (98 iterations against 73), and its 46 quality rows moved by 0.11 mm
+        MPJPE at most (fox ``selfpen`` 6.57 → 6.68; the others by 0.04 or less).
     xtol : largest step (rad, or m for translations) of a converged iteration.
     ctol : constraint violation in tolerance units that counts as met.
     max_backtracks : step halvings before a step is given up. 8: the shortest step
