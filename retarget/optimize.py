@@ -1012,10 +1012,7 @@ class SolverOptions:
         lowers the violation (``stats["relaxations"]``).
     ftol : relative decrease of the merit, or relative change of the objective with no
         dof moving more than ``xtol``, below which (with constraints met) the solve
-        stops. 5e-3: on the refine benchmark's speed case (fox, 1000 frames, 21
-        windows) 1e-3 took a fifth iteration in most windows for the last 0.5 % of the
-        merit (98 iterations against 73), and its 46 quality rows moved by 0.11 mm
-        MPJPE at most (fox ``selfpen`` 6.57 → 6.68; the others by 0.04 or less).
+        stops (refine with tracks stops earlier: ``RefineOptions.tracks_ftol``).
     xtol : largest step (rad, or m for translations) of a converged iteration.
     ctol : constraint violation in tolerance units that counts as met.
     max_backtracks : step halvings before a step is given up. 8: the shortest step
@@ -1064,7 +1061,7 @@ class SolverOptions:
     inner_iterations: int = 8
     inner_tol: float = 1e-2
     activation: float = 0.5
-    ftol: float = 5e-3
+    ftol: float = 1e-3
     xtol: float = 0.05
     ctol: float = 0.5
     max_backtracks: int = 8

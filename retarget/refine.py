@@ -78,9 +78,9 @@ model's ``act_phys_scale``, about a leg length):
   a low-passed target took a landing foot's content above the cut-off away (the
   bird's feet 20–35 mm off at every step); without tracks, nothing corroborates that
   content, and they are low-passed at the cut-off. Where the input jitters (over the
-  jitter test's one-second window), disagrees with its tracks (:func:`input_agrees`;
-  in those frames and the one either side) or is past a joint's range, its
-  accelerations are no target;
+  jitter test's one-second window), disagrees with its tracks (:func:`input_agrees`)
+  or is past a joint's range, its accelerations are no target (with tracks in those
+  frames and the one either side; without, over the second around them);
 - contacts detected on the input (:meth:`ContactSchedule.detect`), planted points
   moved by their limb's tracks (:func:`anchors_from_tracks`) where the shift stands
   out of the tracks' noise (``anchor_min_z``: three standard errors; a paw's one or two
@@ -272,7 +272,14 @@ class RefineOptions:
         raised, per frame, by how far the body is sunk into the floor (:func:`lifted`);
         the closeness is still to the input.
         ``window``/``overlap`` (frames; window None: one piece), ``solver``
-        (:class:`SolverOptions`), ``workers`` (chains of windows solved at once in
+        (:class:`SolverOptions`), ``tracks_ftol`` (with tracks, the solver's ``ftol``
+        is raised to this; None: ``solver.ftol`` always. On the benchmark's speed case,
+        1000 frames in 21 windows, the solver's 1e-3 took a fifth iteration in most
+        windows for the last 0.5 % of the merit: 98 iterations against 73 at 5e-3,
+        while the 40 rows with tracks moved by 0.11 mm MPJPE at most, fox ``selfpen``
+        6.57 → 6.68. Without tracks the late iterations still matter: at 5e-3 fox
+        ``jitter`` ended 34.7 mm from the ground truth against 30.9), ``workers``
+        (chains of windows solved at once in
         threads; None: one per core, at most 2), ``reports`` (run the checks before
         and after),
         ``scale`` (m; default the model's), ``progress`` (tqdm over windows).
@@ -312,6 +319,7 @@ class RefineOptions:
     overlap: int = 16
     workers: int | None = None
     solver: SolverOptions = field(default_factory=SolverOptions)
+    tracks_ftol: float | None = 5e-3
     reports: bool = True
     scale: float | None = None
     progress: bool = False
@@ -340,6 +348,7 @@ class RefineOptions:
             "anchor_min_z",
             "closeness_past_range",
             "closeness_trusted",
+            "tracks_ftol",
         ):
             v = getattr(self, name)
             if v is not None and not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
@@ -629,7 +638,14 @@ def build_problem(
         # Without tracks nothing corroborates the input's sharp content (jitter the
         # jitter test misses would be kept): its accelerations low-passed instead.
         target = smoothness_target(
-            model, ref, fps, cut, keep=keep, filtered=track_term is None, trusted_out=trusted
+            model,
+            ref,
+            fps,
+            cut,
+            keep=keep,
+            filtered=track_term is None,
+            trusted_out=trusted,
+            keep_frames=None if track_term is None else 3,
         )
     stiff = opt.closeness_trusted
     if stiff is not None and track_term is not None and trusted is not None and trusted.any():
@@ -1244,12 +1260,19 @@ def _check(
 
 
 def _solve(problem: Problem, start: Array, opt: RefineOptions, progress: Any) -> Solution:
+    solver = opt.solver
+    if (
+        opt.tracks_ftol is not None
+        and solver.ftol < opt.tracks_ftol
+        and _tracks_in(problem.terms) is not None
+    ):
+        solver = replace(solver, ftol=opt.tracks_ftol)
     return solve_windows(
         problem,
         start,
         window=opt.window,
         overlap=opt.overlap,
-        options=opt.solver,
+        options=solver,
         progress=progress,
         workers=opt.workers,
     )

@@ -642,6 +642,7 @@ def smoothness_target(
     keep: ArrayLike | None = None,
     filtered: bool = False,
     trusted_out: NDArray[np.bool_] | None = None,
+    keep_frames: int | None = None,
 ) -> Array:
     """(T, nv) the second differences of ``qpos`` (tangent, per frame²) where the motion
     may be trusted, 0 elsewhere: the target of :class:`Smoothness` that keeps a
@@ -666,7 +667,15 @@ def smoothness_target(
 
     ``keep`` (T, nv) bool or None: where the motion may be trusted at all (the input
     agreeing with its tracks, :func:`retarget.refine.input_agrees`); the target is 0
-    where it is False in the frame or either one beside it.
+    within ``keep_frames`` (a centred window; None: the jitter test's, one second) of
+    where it is False. With tracks refine passes 3: a second difference reads its
+    frame and the two beside it, and the tracks say where the input may be trusted
+    again. (Widened over the second, the target was dropped around a dragged foot
+    too: the benchmark's galloping horse then had its swing hoof smoothed, 13-40 mm
+    off the ground truth in frames the artifact never touched.) Without tracks the
+    mask is only where a joint is past its range, which a jittered input crosses in
+    scattered frames: the second is kept there (at 3 frames the benchmark's horse
+    ``jitter`` without tracks ended 55.0 mm from the ground truth, against 39.8).
 
     ``filtered``: the second differences low-passed at the cut-off (the same
     Butterworth) instead, for a motion that nothing else corroborates. Jitter too
@@ -716,12 +725,8 @@ def smoothness_target(
         k = np.asarray(keep, dtype=bool)
         if k.shape != (q.shape[0], model.nv):
             raise InputError(f"keep must be ({q.shape[0]}, {model.nv}), got {k.shape}")
-        # A second difference reads its frame and the two beside it: it is dropped
-        # where any of the three is not trusted, and no further. (Widened over the
-        # jitter test's one-second window, as up to this version, it was dropped around
-        # a dragged foot too: the benchmark's galloping horse then had its swing hoof
-        # smoothed, 13-40 mm off the ground truth in frames the artifact never touched.)
-        jitter |= maximum_filter1d((~k).astype(np.uint8), 3, axis=0, mode="nearest")[1:-1] > 0
+        kw = win if keep_frames is None else max(1, int(keep_frames))
+        jitter |= maximum_filter1d((~k).astype(np.uint8), kw, axis=0, mode="nearest")[1:-1] > 0
     out[1:-1] = np.where(jitter, 0.0, low if filtered else dd)
     if trusted_out is not None:
         # Rows 0 and T−1 have no second difference: their neighbours' verdict.

@@ -103,13 +103,19 @@ def test_jitter_and_distrusted_frames_get_no_target():
     # (the filter runs over the whole clip: the jitter reaches 1e-8 rad this far)
     assert b[5:15, jl] == pytest.approx(clean[5:15, jl], abs=1e-6)
     assert np.array_equal(b[:, jr], clean[:, jr])
-    # A frame where the input is not trusted drops the target of the three second
-    # differences that read it, and no more (a galloping horse's hoof next to a
-    # dragged foot's frames keeps its accelerations).
+    # Frames where the input is not trusted lose the target within a window (by
+    # default the jitter test's, 30 frames)...
     keep = np.ones((T, m.nv), dtype=bool)
     keep[60, jr] = False
+    c = smoothness_target(m, q, FPS, 6.0, keep=keep)
+    assert np.all(c[47:74, jr] == 0)
+    assert np.array_equal(c[:40, jr], clean[:40, jr])
+    assert np.array_equal(c[:, jl], clean[:, jl])
+    # ...or, with keep_frames=3 (refine's with tracks), the three second differences
+    # that read the frame and no more (a galloping horse's hoof next to a dragged
+    # foot's frames keeps its accelerations).
     trusted = np.zeros((T, m.nv), dtype=bool)
-    c = smoothness_target(m, q, FPS, 6.0, keep=keep, trusted_out=trusted)
+    c = smoothness_target(m, q, FPS, 6.0, keep=keep, trusted_out=trusted, keep_frames=3)
     assert np.all(c[59:62, jr] == 0) and np.all(clean[59:62, jr] != 0)
     others = np.ones(T, bool)
     others[59:62] = False
