@@ -1068,3 +1068,38 @@ def test_a_sliding_planted_point_is_anchored_where_its_tracks_are_seen():
         at = truth.points(on, b, s.local[on, col])[:, :2]
         assert np.abs(s.anchor[on, col, :2] - at).max() > 0.015  # the input's, ~19 mm off
         assert np.abs(out.anchor[on, col, :2] - at).max() < 1e-3
+
+
+def test_with_tracks_the_solver_stops_at_tracks_ftol_and_without_at_its_own(monkeypatch):
+    # RefineOptions.tracks_ftol raises the solver's ftol with tracks only (without
+    # tracks the late iterations still pay), and never lowers one set higher.
+    import importlib
+
+    from retarget.optimize import SolverOptions
+
+    R = importlib.import_module("retarget.refine")  # the package exports a function refine
+    seen = []
+    real = R.solve_windows
+
+    def spy(problem, start, **kw):
+        seen.append(kw["options"].ftol)
+        return real(problem, start, **kw)
+
+    monkeypatch.setattr(R, "solve_windows", spy)
+    m, q, _ = _swinging_knee(T=20)
+    tracks, skin = _knee_tracks(q)
+    opt = replace(QUIET, contacts=False, window=None)
+    assert opt.tracks_ftol == 5e-3 and opt.solver.ftol == 1e-3
+    cases = (
+        (opt, True, 5e-3),
+        (opt, False, 1e-3),
+        (replace(opt, tracks_ftol=None), True, 1e-3),
+        (replace(opt, solver=SolverOptions(ftol=2e-2)), True, 2e-2),
+    )
+    for o, with_tracks, want in cases:
+        seen.clear()
+        kw = {"tracks": tracks, "skin": skin} if with_tracks else {}
+        refine(m, q, FPS, options=o, **kw)
+        assert seen and all(f == want for f in seen)
+    with pytest.raises(InputError, match="tracks_ftol"):
+        RefineOptions(tracks_ftol=0.0)
