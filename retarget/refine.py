@@ -132,6 +132,7 @@ default before this one; robot retargeting uses it).
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -651,6 +652,9 @@ def build_problem(
     if stiff is not None and track_term is not None and trusted is not None and trusted.any():
         # Where the input agrees with its tracks to within their noise, does not jitter
         # and is inside its ranges, the tracks' noise is all they would move it by.
+        # Judged more strictly than the smoothness target's mask: a stiff closeness
+        # holds whatever it is given (input_agrees, strict).
+        trusted = trusted & input_agrees(model, q, fps, track_term, strict=True)
         sig_c = np.where(trusted, np.broadcast_to(sig_c, trusted.shape) / stiff, sig_c)
     data_terms = list(terms)
     terms.append(Closeness(model, ref, sig_c, huber=opt.closeness_huber))
@@ -833,6 +837,8 @@ def input_agrees(
     fps: float,
     tracks: PointTargets,
     sigmas: float = AGREE_SIGMAS,
+    *,
+    strict: bool = False,
 ) -> NDArray[np.bool_]:
     """(T, nv) where the input agrees with its tracks: dof ``j`` at frame ``t`` is False
     when the median residual norm of the observed tracks whose dominant body lies in the
@@ -840,6 +846,17 @@ def input_agrees(
     around ``t``, exceeds ``sigmas`` σ or :data:`AGREE_NOISE` times the median residual
     norm of all observed tracks over the clip, whichever is more (True where no track
     there is seen).
+
+    ``strict``: the test of the stiffer closeness (``RefineOptions.closeness_trusted``).
+    The noise is :meth:`retarget.terms.PointTargets.noise_level` where that is less
+    than the median residual, which an artifact over much of the clip inflates (the
+    benchmark's snake with its tail dragged: 3.13 σ, against 0.80 on the clean clip,
+    so the dragged tail agreed and the stiff closeness held it, 4.55 mm MPJPE against
+    3.01 with this). And each frame's residuals are taken less their median vector
+    over all seen tracks: a body offset as a whole (floating) is its root
+    translation's artifact, not its joints', whose stiff closeness the floating rows
+    keep (fox ``float`` 1.46 mm without this part, 0.89 with it); the translation dofs
+    of a free joint are True (the plain test judges them).
 
     A median over the subtree, so that one limb bent away (its tracks disagree) marks
     its own joints and not its ancestors', whose subtrees hold mostly tracks that agree.
@@ -861,7 +878,17 @@ def input_agrees(
     body_ok = np.ones((T, model.nbody), dtype=bool)
     if not np.any(seen):
         return body_ok[:, model.dof_bodyid]
-    threshold = max(float(sigmas), AGREE_NOISE * float(np.median(r[seen])))
+    noise = float(np.median(r[seen]))
+    if strict:
+        pairs = tracks.noise_level(fr)
+        if pairs is not None:
+            noise = min(noise, pairs)
+        rv = (tracks.targets - tracks.points.positions(fr)) / tracks.sigma
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # frames with no track seen
+            offset = np.nan_to_num(np.nanmedian(np.where(seen[..., None], rv, np.nan), axis=1))
+        r = np.linalg.norm(rv - offset[:, None], axis=-1) * (tracks.weights > 0)
+    threshold = max(float(sigmas), AGREE_NOISE * noise)
     # Tracks in each body's subtree: a body's own, then its children's added bottom-up
     # (MuJoCo numbers a parent before its children).
     sub = [set(np.flatnonzero(dom == b).tolist()) for b in range(model.nbody)]
@@ -875,7 +902,12 @@ def input_agrees(
         cols = rm[:, sorted(sub[b])]
         med = _nanmedian_rows(cols)  # (T,), NaN where none is seen
         body_ok[:, b] = ~(_moving_nanmedian(med, half) > threshold)
-    return body_ok[:, model.dof_bodyid]
+    out = body_ok[:, model.dof_bodyid]
+    if strict:
+        for j in np.flatnonzero(model.jnt_type == mujoco.mjtJoint.mjJNT_FREE):
+            a = int(model.jnt_dofadr[j])
+            out[:, a : a + 3] = True
+    return out
 
 
 def _tracks_in(terms: Any) -> PointTargets | None:

@@ -34,6 +34,7 @@ low-pass filter of the reference with that cut-off.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -360,6 +361,22 @@ class PointTargets(Term):
         out = self._residual_norms(x)
         if not self.rigid_consensus:
             return out
+        for ks, dev, pair in self._body_pairs(x):
+            ok = pair.sum(axis=2) >= 1
+            if not ok.any():
+                continue
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                med = np.nanmedian(np.where(pair, dev, np.nan), axis=2) / self.sigma
+            sub = out[:, ks]
+            sub[ok] = np.minimum(sub[ok], med[ok])
+            out[:, ks] = sub
+        return out * (self.weights > 0)
+
+    def _body_pairs(self, x: Array) -> Iterator[tuple[NDArray[np.int64], Array, NDArray[np.bool_]]]:
+        """For each body that dominates two or more points: (its points ks (n,), (T, n, n)
+        |target distance − predicted distance| (m) between each two at ``x`` (T, K, 3),
+        (T, n, n) whether both are observed (False on the diagonal))."""
         y = self.targets
         seen = self.weights > 0
         dom = self.dominant_bodies()
@@ -372,17 +389,24 @@ class PointTargets(Term):
             dx = np.linalg.norm(x[:, ks, None] - x[:, None, ks], axis=-1)
             pair = v[:, :, None] & v[:, None, :]
             pair[:, np.arange(len(ks)), np.arange(len(ks))] = False
-            dev = np.where(pair, np.abs(dy - dx), np.nan)
-            ok = pair.sum(axis=2) >= 1
-            if not ok.any():
-                continue
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                med = np.nanmedian(dev, axis=2) / self.sigma
-            sub = out[:, ks]
-            sub[ok] = np.minimum(sub[ok], med[ok])
-            out[:, ks] = sub
-        return out * seen
+            yield ks, np.abs(dy - dx), pair
+
+    def noise_level(self, fr: Frames) -> float | None:
+        """The median residual norm (in σ) that a motion agreeing with the targets would
+        have, from the targets' own noise: estimated from how the distance between two
+        observed points on one body changes (target − predicted at ``fr``), which no
+        error of the pose changes. For isotropic Gaussian noise of s per coordinate a
+        distance changes by (n₁ − n₂)·u, median |·| = 0.6745·√2 s, and a residual's
+        norm has median 1.5382 s: the estimate is 1.6125 × the median change. None
+        without two observed points on one body in a frame.
+
+        The median residual norm itself estimates this only when the motion is right
+        in most frames: on the benchmark's snake whose tail is dragged (22 mm MPJPE)
+        it is 3.13 σ, against 0.80 on the clean clip; this gives 0.80 on both."""
+        d = [dev[pair] for _, dev, pair in self._body_pairs(self.points.positions(fr))]
+        if not d or not sum(len(x) for x in d):
+            return None
+        return 1.6125 * float(np.median(np.concatenate(d))) / self.sigma
 
     def residual_norms(self, fr: Frames) -> Array:
         """(T, K) |x − target| / σ (0 where not observed)."""

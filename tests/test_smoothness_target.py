@@ -307,3 +307,67 @@ def test_a_refinement_left_violated_is_redone_without_the_target(monkeypatch):
     left = refine(m, q, FPS, options=replace(opts, reports=True))
     assert left.violation_after["floor"] == 0.05
     assert "constraints left violated (largest, m or rad): floor 0.05" in _table(left)
+
+
+def test_noise_level_measures_the_tracks_noise_whatever_the_pose():
+    # Three tracks on every body with noise σ per axis: the median residual norm of a
+    # motion that agrees with them is 1.5382σ. The distances between points on one
+    # body do not change with the pose, so the estimate at the legs bent 0.3 rad
+    # (every frame's residuals inflated) is the same to rounding.
+    Tn = 40
+    m, q, pts, exact, fr, bodies = _three_tracks_per_body(Tn)
+    sigma = 0.01
+    tgt = exact + np.random.default_rng(3).normal(0, sigma, (Tn, len(bodies), 3))
+    term = PointTargets(BlendedPoints.from_pointset(pts), tgt, sigma=sigma, huber=None)
+    est = term.noise_level(fr)
+    assert est == pytest.approx(1.5382, rel=0.1)
+    assert np.median(term.residual_norms(fr)) == pytest.approx(est, rel=0.1)
+    bent = _legs_bent(m, q)
+    fb = Sweep(m, threads=1)(bent, jac=False)
+    assert np.median(term.residual_norms(fb)) > 2.0 * est
+    assert term.noise_level(fb) == pytest.approx(est, rel=1e-9)
+    one = PointSet(pts.bodies[::3], pts.local[::3])
+    single = PointTargets(BlendedPoints.from_pointset(one), tgt[:, ::3], sigma=sigma)
+    assert single.noise_level(fr) is None  # one point per body: no distance to measure
+
+
+def _legs_bent(m: mujoco.MjModel, q: np.ndarray) -> np.ndarray:
+    """``q`` with the left hip bent 0.3 rad forwards and the right one backwards."""
+    from act_phys.rotations import axis_angle_to_quat
+
+    out = q.copy()
+    for side, ang in (("l", 0.3), ("r", -0.3)):
+        a = m.joint(f"hip_{side}").qposadr[0]
+        out[:, a : a + 4] = axis_angle_to_quat(np.array([ang, 0.0, 0.0]))
+    return out
+
+
+def test_the_strict_agreement_finds_an_artifact_over_the_whole_clip_and_spares_a_float():
+    # Both legs bent 0.3 rad in every frame, tracks with 0.2σ of noise: most tracks
+    # disagree (the right leg's by 2–18σ), the clip's median residual (9.9σ) is the
+    # artifact, and the plain test's threshold (twice it) lets the right hip and knee
+    # agree. The strict test takes the noise from the distances on each body and
+    # marks them. The same input floating 5σ: the strict test too leaves every dof
+    # agreeing (the offset is the root translation's, which the plain test judges).
+    Tn = 30
+    m, q, pts, exact, _, _ = _three_tracks_per_body(Tn)
+    sigma = 0.01
+    tgt = exact + np.random.default_rng(4).normal(0, 0.2 * sigma, exact.shape)
+    term = PointTargets(BlendedPoints.from_pointset(pts), tgt, sigma=sigma, huber=None)
+    bent = _legs_bent(m, q)
+    right = [_dof(m, "hip_r") + i for i in range(3)] + [_dof(m, "knee_r")]
+    plain = input_agrees(m, bent, FPS, term)
+    strict = input_agrees(m, bent, FPS, term, strict=True)
+    assert plain[:, right].all()
+    assert not strict[:, right].any()
+    hips = [_dof(m, f"hip_{s}") + i for s in "lr" for i in range(3)]
+    assert not strict[:, hips].any()
+    assert input_agrees(m, q, FPS, term, strict=True).all()
+    floating = q.copy()
+    floating[:, 2] += 5 * sigma
+    assert input_agrees(m, floating, FPS, term).all()  # the plain threshold: 10σ
+    # Every residual is 5σ, over twice the noise the strict test measures: its joints
+    # agree because the offset common to all tracks is taken out.
+    fl = Sweep(m, threads=1)(floating, jac=False)
+    assert max(2.0, 2.0 * term.noise_level(fl)) < 5.0
+    assert input_agrees(m, floating, FPS, term, strict=True).all()
