@@ -63,7 +63,9 @@ model's ``act_phys_scale``, about a leg length):
   ``float`` met their goals; at 10× (the default) fox 0.75 → 0.47, horse 1.15 → 0.87,
   and CMU ``skate`` met its goal; at 20× snake ``skate`` missed its track goal. Without
   the jitter test in the mask, the jittered rows' jerk doubled (fox 704 → 1292
-  rad/s³);
+  rad/s³). A stiff closeness holds whatever the mask lets through, so the mask is
+  also judged by the strict agreement test (:func:`input_agrees`): the snake whose
+  dragged tail the plain test let agree, 4.55 → 3.01 mm;
 - smoothness: a second-order low pass at 6 Hz of each dof relative to its data weight
   (the diagonal of the tracks' and a least-squares closeness' Gauss–Newton Hessian at
   0.05 s, :func:`data_weight`, ``smooth_closeness_rel``; relative to the stiff sparse
@@ -223,7 +225,8 @@ class RefineOptions:
         ``smooth_relative``, where the input may be trusted, the closeness scale is this
         many times smaller: where it agrees with its tracks to within their noise, does
         not jitter and is inside its joint ranges, the mask of
-        :func:`retarget.terms.smoothness_target`; None: as elsewhere),
+        :func:`retarget.terms.smoothness_target`, and passes the strict agreement test,
+        :func:`input_agrees` with ``strict``; None: as elsewhere),
         ``smooth_cutoff_hz`` (None: no
         smoothness), ``smooth_closeness_rel`` (None: the smoothness is relative to the
         closeness itself, as :meth:`least_squares` sets; a scale: to a least-squares
