@@ -631,10 +631,12 @@ def build_problem(
         cut = min(opt.smooth_cutoff_hz, 0.45 * fps)
     target = None
     trusted = None
+    at_q: Frames | None = None  # kinematics of the input, once needed
     if cut is not None and opt.smooth_relative:
         keep = None
         if track_term is not None:
-            keep = input_agrees(model, q, fps, track_term)
+            at_q = _frames_at(model, q)
+            keep = input_agrees(model, q, fps, track_term, frames=at_q)
         if past is not None:
             # A joint the projection moved was past its range: an artifact there.
             keep = ~past if keep is None else keep & ~past
@@ -657,7 +659,7 @@ def build_problem(
         # and is inside its ranges, the tracks' noise is all they would move it by.
         # Judged more strictly than the smoothness target's mask: a stiff closeness
         # holds whatever it is given (input_agrees, strict).
-        trusted = trusted & input_agrees(model, q, fps, track_term, strict=True)
+        trusted = trusted & input_agrees(model, q, fps, track_term, strict=True, frames=at_q)
         sig_c = np.where(trusted, np.broadcast_to(sig_c, trusted.shape) / stiff, sig_c)
     data_terms = list(terms)
     terms.append(Closeness(model, ref, sig_c, huber=opt.closeness_huber))
@@ -740,7 +742,7 @@ def build_problem(
     problem = Problem(model, q, fps, tuple(terms), tuple(cons), frozen=frozen)
     # Per-track robust weights from the whole clip at the input, shared by all windows
     # (so every window and every report evaluates the same objective).
-    fr = _frames_at(model, q)
+    fr = at_q if at_q is not None else _frames_at(model, q)
     for t in problem.terms:
         t.prepare(fr)
     return problem, info
@@ -842,6 +844,7 @@ def input_agrees(
     sigmas: float = AGREE_SIGMAS,
     *,
     strict: bool = False,
+    frames: Frames | None = None,
 ) -> NDArray[np.bool_]:
     """(T, nv) where the input agrees with its tracks: dof ``j`` at frame ``t`` is False
     when the median residual norm of the observed tracks whose dominant body lies in the
@@ -861,6 +864,8 @@ def input_agrees(
     keep (fox ``float`` 1.46 mm without this part, 0.89 with it); the translation dofs
     of a free joint are True (the plain test judges them).
 
+    ``frames``: the kinematics of ``qpos``, when the caller has them.
+
     A median over the subtree, so that one limb bent away (its tracks disagree) marks
     its own joints and not its ancestors', whose subtrees hold mostly tracks that agree.
     The smoothness target (:func:`retarget.terms.smoothness_target`) is dropped where
@@ -871,7 +876,7 @@ def input_agrees(
     whose σ (4.9 mm) is under its tracks' 5 mm of noise, a fixed 2σ marked a leg
     every few frames, and, widened over the target's one-second window, dropped the
     target on half the clean clip's dofs; its feet then landed 36–54 mm off."""
-    fr = _frames_at(model, qpos)
+    fr = frames if frames is not None else _frames_at(model, qpos)
     T = qpos.shape[0]
     r = tracks.residual_norms(fr)  # (T, K), 0 where unseen
     seen = tracks.weights > 0
