@@ -226,7 +226,13 @@ class RefineOptions:
         many times smaller: where it agrees with its tracks to within their noise, does
         not jitter and is inside its joint ranges, the mask of
         :func:`retarget.terms.smoothness_target`, and passes the strict agreement test,
-        :func:`input_agrees` with ``strict``; None: as elsewhere),
+        :func:`input_agrees` with ``strict``; None: as elsewhere), ``closeness_held``
+        (with tracks, σ of the tracks, ``track_sigma_rel`` times scale: where a held
+        contact phase plants a point more than this far, horizontally, from where the
+        input has it, the joints of its limb lose the trusted closeness within
+        ``closeness_held_s`` seconds of those frames, :func:`held_corrections`; the
+        contact rows will move the limb there, and a stiff closeness squeezed that
+        correction into the frames it must be made in; None: never),
         ``smooth_cutoff_hz`` (None: no
         smoothness), ``smooth_closeness_rel`` (None: the smoothness is relative to the
         closeness itself, as :meth:`least_squares` sets; a scale: to a least-squares
@@ -298,6 +304,8 @@ class RefineOptions:
     closeness_huber: float | None = 0.25
     closeness_past_range: float | None = 10.0
     closeness_trusted: float | None = 10.0
+    closeness_held: float | None = 1.0
+    closeness_held_s: float = 0.2
     smooth_cutoff_hz: float | None = 6.0
     smooth_closeness_rel: float | None = 0.05
     smooth_relative: bool = True
@@ -352,11 +360,16 @@ class RefineOptions:
             "anchor_min_z",
             "closeness_past_range",
             "closeness_trusted",
+            "closeness_held",
             "tracks_ftol",
         ):
             v = getattr(self, name)
             if v is not None and not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise InputError(f"RefineOptions.{name} must be > 0 or None, got {v!r}")
+        if not (np.isfinite(self.closeness_held_s) and self.closeness_held_s >= 0):
+            raise InputError(
+                f"RefineOptions.closeness_held_s must be >= 0 s, got {self.closeness_held_s!r}"
+            )
         if self.anchors not in ("auto", "input", "tracks"):
             raise InputError(
                 f"RefineOptions.anchors must be 'auto', 'input' or 'tracks', got {self.anchors!r}"
@@ -661,6 +674,7 @@ def build_problem(
         # holds whatever it is given (input_agrees, strict).
         trusted = trusted & input_agrees(model, q, fps, track_term, strict=True, frames=at_q)
         sig_c = np.where(trusted, np.broadcast_to(sig_c, trusted.shape) / stiff, sig_c)
+        info["trusted"] = trusted  # (T, nv): where the closeness is stiffer
     data_terms = list(terms)
     terms.append(Closeness(model, ref, sig_c, huber=opt.closeness_huber))
     if cut is not None:
@@ -1258,6 +1272,83 @@ def _with_schedule(problem: Problem, schedule: ContactSchedule, ref: Array) -> P
     )
 
 
+def limb_dofs(model: mujoco.MjModel, body: int) -> NDArray[np.int64]:
+    """Dofs of the limb that ends at ``body``: the joints of ``body`` and of its
+    ancestors up to the first one whose parent branches (a hip below the pelvis, a
+    shoulder below the chest), free joints left out (they move the whole body)."""
+    nchild = np.bincount(model.body_parentid[1:], minlength=model.nbody)
+    dofs: list[int] = []
+    b = int(body)
+    while b > 0:
+        for j in range(model.body_jntadr[b], model.body_jntadr[b] + model.body_jntnum[b]):
+            if model.jnt_type[j] != mujoco.mjtJoint.mjJNT_FREE:
+                start = int(model.jnt_dofadr[j])
+                stop = start + (3 if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_BALL else 1)
+                dofs.extend(range(start, stop))
+        parent = int(model.body_parentid[b])
+        if nchild[parent] > 1:
+            break
+        b = parent
+    return np.array(sorted(dofs), dtype=np.int64)
+
+
+def held_corrections(
+    model: mujoco.MjModel,
+    qpos: Array,
+    schedule: ContactSchedule,
+    threshold: float,
+    frames: int = 0,
+) -> NDArray[np.bool_]:
+    """(T, nv) bool: the dofs of each held contact body's limb (:func:`limb_dofs`)
+    within ``frames`` frames of a held frame (:attr:`ContactSchedule.hold`) whose
+    planted point is more than ``threshold`` (m) from its anchor horizontally at
+    ``qpos`` (T, nq): the contact rows will move that limb there.
+
+    Horizontally only: a planted point a few centimetres above the floor at a phase's
+    first or last frame (a hoof rolling onto it) is pulled down by one frame's rows, a
+    correction the stiff closeness of its neighbours does not squeeze. On the
+    benchmark's spider ``clean`` row a tip 24 mm up in the clip's last frame, loosened
+    over 7 frames, took it 0.22 -> 0.26 mm from the ground truth."""
+    T = qpos.shape[0]
+    if schedule.num_frames != T:
+        raise InputError(f"the contact schedule has {schedule.num_frames} frames, the motion {T}")
+    out = np.zeros((T, model.nv), bool)
+    held = schedule.hold
+    if not held.any():  # type: ignore[union-attr]
+        return out
+    fr = _frames_at(model, qpos)
+    box = np.ones(2 * max(int(frames), 0) + 1)
+    for i, b in enumerate(schedule.bodies):
+        t = np.flatnonzero(held[:, i])  # type: ignore[index]
+        if not len(t):
+            continue
+        x = fr.points(t, np.full(len(t), int(b)), schedule.local[t, i])
+        far = np.zeros(T)
+        far[t[np.linalg.norm((x - schedule.anchor[t, i])[:, :2], axis=-1) > threshold]] = 1.0
+        if not far.any():
+            continue
+        near = np.convolve(far, box, mode="same") > 0
+        out[np.ix_(near, limb_dofs(model, int(b)))] = True
+    return out
+
+
+def _closeness_scaled(problem: Problem, where: NDArray[np.bool_], factor: float) -> Problem:
+    """``problem`` with its closeness scale ``factor`` times larger at ``where`` (T, nv)."""
+    terms = []
+    for t in problem.terms:
+        if isinstance(t, Closeness):
+            sig = np.broadcast_to(t.sigma, where.shape)
+            t = Closeness(
+                t.model,
+                t.reference,
+                np.where(where, sig * factor, sig),
+                huber=t.huber_c,
+                name=t.name,
+            )
+        terms.append(t)
+    return replace(problem, terms=tuple(terms))
+
+
 def _frames_of(term: Term, idx: NDArray[np.int64]) -> Term:
     """``term`` on the frames ``idx`` (a sorted subset)."""
     if isinstance(term, PointTargets):
@@ -1486,6 +1577,28 @@ def refine(
             model, contact_ref, schedule, term, limbs=limbs, min_z=opt.anchor_min_z
         )
         problem = _with_schedule(problem, schedule, contact_ref)
+    loosened = 0
+    trusted = info.get("trusted")
+    if (
+        opt.closeness_held is not None
+        and trusted is not None
+        and schedule is not None
+        and len(schedule.bodies)
+    ):
+        # The contact rows are final now: where they move a limb by more than the
+        # tracks' noise, the input cannot be held stiffly there (the horse's walk
+        # through the CLI, feet skating by construction: jerk 768 -> 701 rad/s³).
+        moved = held_corrections(
+            model,
+            problem.qpos,
+            schedule,
+            opt.closeness_held * opt.track_sigma_rel * float(info["scale"]),
+            round(opt.closeness_held_s * fps),
+        )
+        loosen = trusted & moved
+        loosened = int(loosen.sum())
+        if loosened:
+            problem = _closeness_scaled(problem, loosen, float(opt.closeness_trusted))  # type: ignore[arg-type]
     sc = next((c for c in problem.constraints if isinstance(c, SelfCollision)), None)
     if sc is not None and sc.penetration(start) > sc.clearance + sc.scale:
         # The input already has bodies inside each other (a limb driven through the
@@ -1538,6 +1651,7 @@ def refine(
         for k, v in p.stats.items():
             stats[k] = stats.get(k, 0.0) + float(v)
     stats["solve_s"] = float(sum(p.stats.get("seconds", 0.0) for p in passes))
+    stats["closeness_loosened"] = loosened
     # The tracks-only pass whose pose the contacts were detected on, if there was one.
     stats["contacts_redetected"] = redetect_s is not None
     if redetect_s is not None:

@@ -1103,3 +1103,79 @@ def test_with_tracks_the_solver_stops_at_tracks_ftol_and_without_at_its_own(monk
         assert seen and all(f == want for f in seen)
     with pytest.raises(InputError, match="tracks_ftol"):
         RefineOptions(tracks_ftol=0.0)
+
+
+def test_limb_dofs_run_from_the_body_up_to_the_branch_without_the_free_root():
+    from retarget.refine import limb_dofs
+
+    def dofs(m, *joints):
+        out = []
+        for j in joints:
+            jt = m.joint(j)
+            n = 3 if jt.type[0] == mujoco.mjtJoint.mjJNT_BALL else 1
+            out.extend(range(int(jt.dofadr[0]), int(jt.dofadr[0]) + n))
+        return sorted(out)
+
+    m = biped()
+    foot = limb_dofs(m, m.body("foot_l").id).tolist()
+    assert foot == dofs(m, "hip_l", "knee_l", "ankle_l") and len(foot) == 7
+    assert limb_dofs(m, m.body("shin_r").id).tolist() == dofs(m, "hip_r", "knee_r")
+    assert limb_dofs(m, m.body("pelvis").id).tolist() == []  # its free joint only
+    mt = biped_with_toes()
+    toe = limb_dofs(mt, mt.body("toe_l").id).tolist()
+    assert toe == dofs(mt, "hip_l", "knee_l", "ankle_l", "mtp_l") and len(toe) == 8
+
+
+def test_held_corrections_mark_the_limb_around_frames_planted_off_the_input():
+    # The standing biped's own schedule plants every point where the input has it;
+    # moved 10 mm along x in frames 8-9 on the left foot, the left leg's dofs are
+    # marked in frames 6-11 (2 frames around) and nothing else. 10 mm up instead is
+    # not a horizontal correction; under the threshold nothing is marked.
+    from retarget.refine import held_corrections, limb_dofs
+
+    m = biped()
+    T = 20
+    q = standing(T)
+    s = ContactSchedule.detect(m, q, FPS, scale=0.8)
+    col = list(s.names).index("foot_l")
+    assert s.hold[:, col].all()
+    assert not held_corrections(m, q, s, 1e-4, 2).any()
+    for axis, want in ((0, True), (2, False)):
+        anchor = s.anchor.copy()
+        anchor[8:10, col, axis] += 0.010
+        moved = replace(s, anchor=anchor)
+        out = held_corrections(m, q, moved, 0.005, 2)
+        expect = np.zeros_like(out)
+        if want:
+            expect[6:12, limb_dofs(m, m.body("foot_l").id)] = True
+        assert np.array_equal(out, expect)
+        assert not held_corrections(m, q, moved, 0.015, 2).any()
+
+
+def test_a_limb_the_contacts_move_loses_its_trusted_closeness_and_the_rest_stays():
+    # Exact tracks agree with the standing biped everywhere, so its closeness is the
+    # stiff one; a given schedule plants the left foot 20 mm ahead of it. With the
+    # trusted closeness kept there, the stiff root and right leg share the correction
+    # (0.39 and 0.27 mm); loosened on the left leg (closeness_held), the leg makes it
+    # (0.02 mm each).
+    m = biped()
+    T = 30
+    q = standing(T)
+    tracks, skin = _tracks_on(m, q, np.random.default_rng(1), n=40)
+    s = ContactSchedule.detect(m, q, FPS, scale=0.8)
+    anchor = s.anchor.copy()
+    anchor[:, list(s.names).index("foot_l"), 0] += 0.02
+    planted = replace(s, anchor=anchor)
+    at = Sweep(m, threads=1)(q, jac=False).xpos
+    moved, loosened = {}, {}
+    for held in (None, RefineOptions().closeness_held):
+        opt = replace(QUIET, anchors="input", closeness_held=held)
+        res = refine(m, q, FPS, tracks=tracks, skin=skin, contacts=planted, options=opt)
+        assert res.violation_after["contact"] < 1e-4
+        d = np.linalg.norm(Sweep(m, threads=1)(res.qpos, jac=False).xpos - at, axis=-1)
+        moved[held] = d[:, [m.body("pelvis").id, m.body("shin_r").id]].max(axis=0)
+        loosened[held] = res.solver["closeness_loosened"]
+    held = RefineOptions().closeness_held
+    assert loosened[None] == 0 and loosened[held] > 0
+    assert np.all(moved[None] > 2e-4)
+    assert np.all(moved[held] < 0.2 * moved[None])
