@@ -65,7 +65,17 @@ model's ``act_phys_scale``, about a leg length):
   the jitter test in the mask, the jittered rows' jerk doubled (fox 704 → 1292
   rad/s³). A stiff closeness holds whatever the mask lets through, so the mask is
   also judged by the strict agreement test (:func:`input_agrees`): the snake whose
-  dragged tail the plain test let agree, 4.55 → 3.01 mm;
+  dragged tail the plain test let agree, 4.55 → 3.01 mm. Where a held contact phase
+  plants a point more than the tracks' σ horizontally from where the input has it,
+  the limb's joints lose the stiff closeness within 0.2 s of those frames
+  (``closeness_held``, :func:`held_corrections`): the contact rows move the limb
+  there, and the stiff closeness had squeezed that correction into the frames that
+  need it, the smoothness being no stiffer. On the benchmark fox ``skate`` 0.70 →
+  0.52 mm (its input 0.68), horse ``clean`` 0.87 → 0.79, horse ``skate`` 1.07 → 0.93;
+  fox ``float`` 0.89 → 1.03 (an ankle planted 22–26 mm off in two hand-over frames);
+  the horse's walk through the CLI, which skates by construction, jerk 768 → 701
+  rad/s³ (tried instead on that walk, a smoothness 2× and 3.16× stiffer where the
+  closeness is: jerk 736 and 729, track error 22.4 and 22.5 mm against 21.9);
 - smoothness: a second-order low pass at 6 Hz of each dof relative to its data weight
   (the diagonal of the tracks' and a least-squares closeness' Gauss–Newton Hessian at
   0.05 s, :func:`data_weight`, ``smooth_closeness_rel``; relative to the stiff sparse

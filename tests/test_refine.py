@@ -345,6 +345,48 @@ def test_a_foot_still_arriving_or_already_leaving_is_not_planted_in_those_frames
     assert np.abs(np.diff(held.qpos[:3, 0])).max() < 0.03
 
 
+def test_a_foot_still_rolling_onto_its_sole_is_not_planted_until_it_is_down():
+    # The biped's left foot comes down heel first: pitched 0.14 rad toe-up in frame 0,
+    # flat (its toe end lowest) from frame 4. The phase is put at the floor, and its
+    # point, the toe end, is 21 mm above the sole's lowest point in frame 0 (within the
+    # contact height, 24 mm, and too slow for the arrival test), 8 mm from its anchor.
+    # Planted only from the frame it is within rise_rel (4 mm) of the sole, refine
+    # keeps the roll; planted from the first frame (rise_rel None), the contact rows
+    # hold the toe at its anchor while the foot rolls.
+    m = biped()
+    T = 24
+    q = standing(T)
+    ankle = m.joint("ankle_l").qposadr[0]
+    pitch = np.full(T, -0.01)
+    pitch[:4] = [0.14, 0.11, 0.08, 0.05]
+    rv = np.zeros((T, 3))
+    rv[:, 0] = -0.1 + pitch
+    q[:, ankle : ankle + 4] = axis_angle_to_quat(rv)
+    q[:, 2] -= GeometryPoints.from_model(m).lowest(Sweep(m, threads=1)(q, jac=False)).min(axis=1)
+    assert ContactOptions().rise_rel * 0.8 < 0.005
+    foot = m.body("foot_l").id
+
+    def toe_y(qpos, s):
+        loc = s.local[T - 1, list(s.names).index("foot_l")]
+        fr = Sweep(m, threads=1)(qpos, jac=False)
+        return fr.points(np.arange(4), np.full(4, foot), np.tile(loc, (4, 1)))[:, 1]
+
+    for opt, first in ((ContactOptions(), 4), (ContactOptions(rise_rel=None), 0)):
+        s = ContactSchedule.detect(m, q, FPS, options=opt)
+        assert sorted((s.names[b], a, e) for b, a, e in s.phases()) == [
+            ("foot_l", first, T),
+            ("foot_r", 0, T),
+        ]
+        res = refine(m, q, FPS, options=replace(QUIET, contact=opt))
+        moved = np.abs(toe_y(res.qpos, s) - toe_y(q, s))
+        if first:
+            assert moved.max() < 4e-3
+        else:
+            held = s.anchor[0, list(s.names).index("foot_l"), 1]
+            assert np.abs(toe_y(res.qpos, s) - held).max() < 1e-3
+            assert moved[0] > 7e-3
+
+
 def test_a_held_phase_after_one_let_go_is_planted_at_its_own_position():
     # The heel-to-toe chain of the dragged rolling foot, planted about its middle. With
     # the heel let go (its tracks slide), the heel's place in the chain says nothing,
@@ -590,7 +632,9 @@ def test_windows_agree_with_one_window():
     # with RefineOptions.least_squares's least-squares closeness, in the objective with both.
     lsq = RefineOptions.least_squares()
     fields = ("closeness_rel", "closeness_max_rad", "closeness_huber", "smooth_closeness_rel")
-    for close, move_tol in (({f: getattr(lsq, f) for f in fields}, 2e-3), ({}, None)):
+    # (2.2e-3 measured since ContactOptions.rise_rel, which ends the pitching right
+    # foot's phase 5 frames earlier; 1.5e-3 before.)
+    for close, move_tol in (({f: getattr(lsq, f) for f in fields}, 3e-3), ({}, None)):
         _windows_agree(m, q, close, move_tol)
 
 
