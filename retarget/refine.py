@@ -72,7 +72,7 @@ model's ``act_phys_scale``, about a leg length):
   there, and the stiff closeness had squeezed that correction into the frames that
   need it, the smoothness being no stiffer. On the benchmark fox ``skate`` 0.70 →
   0.52 mm (its input 0.68), horse ``clean`` 0.87 → 0.79, horse ``skate`` 1.07 → 0.93;
-  fox ``float`` 0.89 → 1.03 (an ankle planted 22–26 mm off in two hand-over frames);
+  fox ``float`` 0.89 → 1.03 (an ankle planted 22–26 mm from the input in two frames);
   the horse's walk through the CLI, which skates by construction, jerk 768 → 701
   rad/s³ (tried instead on that walk, a smoothness 2× and 3.16× stiffer where the
   closeness is: jerk 736 and 729, track error 22.4 and 22.5 mm against 21.9);
@@ -438,6 +438,8 @@ class RefineResult:
     solver : status, iterations, timings (s), counts, windows (``restorations``:
         windows whose solve stopped with a constraint violated and was continued,
         ``relaxations``: of those, solved again without the smoothness target,
+        ``closeness_loosened``: (frame, dof) entries whose stiff closeness a held
+        contact took away, :func:`held_corrections`,
         :func:`retarget.optimize.solve`; ``seam_repairs``: window seams whose blend
         violated a constraint and were solved again, :func:`retarget.windows.repair_seams`;
         ``smooth_relative_dropped``: the whole refinement was redone without it,
@@ -1327,17 +1329,18 @@ def held_corrections(
     if not held.any():  # type: ignore[union-attr]
         return out
     fr = _frames_at(model, qpos)
-    box = np.ones(2 * max(int(frames), 0) + 1)
+    k = max(int(frames), 0)
     for i, b in enumerate(schedule.bodies):
         t = np.flatnonzero(held[:, i])  # type: ignore[index]
         if not len(t):
             continue
         x = fr.points(t, np.full(len(t), int(b)), schedule.local[t, i])
-        far = np.zeros(T)
-        far[t[np.linalg.norm((x - schedule.anchor[t, i])[:, :2], axis=-1) > threshold]] = 1.0
-        if not far.any():
+        far = t[np.linalg.norm((x - schedule.anchor[t, i])[:, :2], axis=-1) > threshold]
+        if not len(far):
             continue
-        near = np.convolve(far, box, mode="same") > 0
+        near = np.zeros(T, bool)
+        for f in far:
+            near[max(f - k, 0) : f + k + 1] = True
         out[np.ix_(near, limb_dofs(model, int(b)))] = True
     return out
 

@@ -1194,6 +1194,14 @@ def test_held_corrections_mark_the_limb_around_frames_planted_off_the_input():
             expect[6:12, limb_dofs(m, m.body("foot_l").id)] = True
         assert np.array_equal(out, expect)
         assert not held_corrections(m, q, moved, 0.015, 2).any()
+    # A margin longer than the clip marks all of it, and only the left leg.
+    anchor = s.anchor.copy()
+    anchor[8:10, col, 0] += 0.010
+    short = replace(s, anchor=anchor).slice(6, 11)
+    out = held_corrections(m, q[6:11], short, 0.005, 30)
+    leg = limb_dofs(m, m.body("foot_l").id)
+    assert out.shape == (5, m.nv) and out[:, leg].all()
+    assert out.sum() == 5 * len(leg)
 
 
 def test_a_limb_the_contacts_move_loses_its_trusted_closeness_and_the_rest_stays():
