@@ -1292,11 +1292,11 @@ def limb_dofs(model: mujoco.MjModel, body: int) -> NDArray[np.int64]:
     dofs: list[int] = []
     b = int(body)
     while b > 0:
-        for j in range(model.body_jntadr[b], model.body_jntadr[b] + model.body_jntnum[b]):
-            if model.jnt_type[j] != mujoco.mjtJoint.mjJNT_FREE:
-                start = int(model.jnt_dofadr[j])
-                stop = start + (3 if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_BALL else 1)
-                dofs.extend(range(start, stop))
+        # A free joint is the only joint of its body.
+        j = int(model.body_jntadr[b])
+        if model.body_jntnum[b] and model.jnt_type[j] != mujoco.mjtJoint.mjJNT_FREE:
+            a = int(model.body_dofadr[b])
+            dofs.extend(range(a, a + int(model.body_dofnum[b])))
         parent = int(model.body_parentid[b])
         if nchild[parent] > 1:
             break
@@ -1328,19 +1328,20 @@ def held_corrections(
     held = schedule.hold
     if not held.any():  # type: ignore[union-attr]
         return out
+    from scipy.ndimage import maximum_filter1d
+
     fr = _frames_at(model, qpos)
-    k = max(int(frames), 0)
+    width = 2 * max(int(frames), 0) + 1
     for i, b in enumerate(schedule.bodies):
         t = np.flatnonzero(held[:, i])  # type: ignore[index]
         if not len(t):
             continue
         x = fr.points(t, np.full(len(t), int(b)), schedule.local[t, i])
-        far = t[np.linalg.norm((x - schedule.anchor[t, i])[:, :2], axis=-1) > threshold]
-        if not len(far):
+        far = np.zeros(T, np.uint8)
+        far[t[np.linalg.norm((x - schedule.anchor[t, i])[:, :2], axis=-1) > threshold]] = 1
+        if not far.any():
             continue
-        near = np.zeros(T, bool)
-        for f in far:
-            near[max(f - k, 0) : f + k + 1] = True
+        near = maximum_filter1d(far, width, mode="constant") > 0
         out[np.ix_(near, limb_dofs(model, int(b)))] = True
     return out
 
