@@ -1067,6 +1067,7 @@ def anchors_from_tracks(
     tracks: PointTargets,
     limbs: Any = None,
     min_z: float | None = None,
+    agree: NDArray[np.bool_] | None = None,
 ) -> ContactSchedule:
     """``schedule`` with each chain of planted points (:meth:`ContactSchedule.chains`)
     moved to where the tracks on its limb end put it: by the median, over the chain's
@@ -1086,7 +1087,17 @@ def anchors_from_tracks(
     is more); None: every chain is moved. The median of a paw's few noisy residuals
     is itself noise: on the benchmark's fox, one to two tracks on a paw over 8–20
     frames give shifts of 1–3 mm (and 10 mm from a single one), which the hard
-    contact rows then held for the whole phase."""
+    contact rows then held for the whole phase.
+
+    ``agree``: (T, nv) where the input agrees with its tracks (:func:`input_agrees`).
+    A chain that its tracks leave where it is (none on its limb end, or a shift under
+    ``min_z``) but whose limb (:func:`limb_dofs` of each phase's body) agrees in some
+    of its frames and not in others is planted at the mean of its point over the
+    frames that agree: there the input may be trusted, and elsewhere its limb is bent
+    away from the tracks, its foot with it. The benchmark's spider drags a leg tip
+    0–37 mm over a 16-frame phase whose own tracks are too few to move the anchor; its
+    leg's tracks agree in the phase's first 8 frames, and the tip, planted at the
+    phase's mean, was held 17–20 mm from the ground truth (8 mm now)."""
     fr, res, seen, limb = limbs or _limb_residuals(model, qpos, schedule, tracks)
     anchor = schedule.anchor.copy()
     if min_z is not None:
@@ -1099,6 +1110,7 @@ def anchors_from_tracks(
         # hand-over offsets, set by detection, stay as they are.
         ks = limb[int(schedule.group[chain[0][0]])]  # type: ignore[index]
         if not len(ks):
+            _anchor_where_agreeing(model, fr, schedule, chain, agree, anchor)
             continue
         # Each sample: where a track says the planted point is (its position at
         # ``qpos`` plus the residual), less the anchor. The input's point may slide
@@ -1118,10 +1130,44 @@ def anchors_from_tracks(
                 # Standard error of a median of normal samples: 1.2533 σ / √n.
                 se = 1.2533 * np.maximum(_robust_spread(r), spread_all) / np.sqrt(len(r))
                 if np.linalg.norm(shift / np.maximum(se, 1e-12)) < min_z:
+                    _anchor_where_agreeing(model, fr, schedule, chain, agree, anchor)
                     continue
             for b, pa, pe in chain:
                 anchor[pa:pe, b, :2] += shift
+        else:
+            _anchor_where_agreeing(model, fr, schedule, chain, agree, anchor)
     return replace(schedule, anchor=anchor)
+
+
+def _anchor_where_agreeing(
+    model: mujoco.MjModel,
+    fr: Frames,
+    schedule: ContactSchedule,
+    chain: list[tuple[int, int, int]],
+    agree: NDArray[np.bool_] | None,
+    anchor: Array,
+) -> None:
+    """In place on ``anchor`` (T, B, 3): ``chain`` ((column, start, stop) per phase)
+    shifted horizontally by the mean of its planted point (at the kinematics ``fr``)
+    less its anchor over the frames where its limb's dofs all agree with the tracks
+    (``agree``, (T, nv)), when some but not all of its frames do; unchanged otherwise
+    (:func:`anchors_from_tracks`)."""
+    if agree is None:
+        return
+    ok_parts, d_parts = [], []
+    for b, pa, pe in chain:
+        dofs = limb_dofs(model, int(schedule.bodies[b]))
+        ok = agree[pa:pe][:, dofs].all(axis=1) if len(dofs) else np.ones(pe - pa, bool)
+        t = np.arange(pa, pe)
+        x = fr.points(t, np.full(pe - pa, schedule.bodies[b]), schedule.local[pa:pe, b])
+        ok_parts.append(ok)
+        d_parts.append(x[:, :2] - anchor[pa:pe, b, :2])
+    ok = np.concatenate(ok_parts)
+    if ok.all() or not ok.any():
+        return
+    shift = np.concatenate(d_parts)[ok].mean(axis=0)
+    for b, pa, pe in chain:
+        anchor[pa:pe, b, :2] += shift
 
 
 def slides_from_tracks(
@@ -1588,7 +1634,13 @@ def refine(
                 model, contact_ref, schedule, term, fps, v, travel, limbs=limbs
             )
         schedule = anchors_from_tracks(
-            model, contact_ref, schedule, term, limbs=limbs, min_z=opt.anchor_min_z
+            model,
+            contact_ref,
+            schedule,
+            term,
+            limbs=limbs,
+            min_z=opt.anchor_min_z,
+            agree=input_agrees(model, contact_ref, fps, term, frames=limbs[0]),
         )
         problem = _with_schedule(problem, schedule, contact_ref)
     loosened = 0

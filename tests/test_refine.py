@@ -1114,6 +1114,49 @@ def test_a_sliding_planted_point_is_anchored_where_its_tracks_are_seen():
         assert np.abs(out.anchor[on, col, :2] - at).max() < 1e-3
 
 
+def test_a_chain_its_tracks_leave_is_planted_where_its_limb_agrees_with_them():
+    # The biped slides 2 mm/frame along x (its feet dragged) and no track on a foot is
+    # seen: the tracks cannot move the planted points, which detection put at the mean
+    # of each phase's path. Where the legs agree with their tracks (given here: the
+    # first 8 frames) the input can be trusted, and the anchor is the mean of the
+    # point over those frames; a chain whose limb agrees everywhere, or nowhere, keeps
+    # its anchor.
+    from retarget.refine import anchors_from_tracks, limb_dofs
+
+    m = biped()
+    T = 20
+    q = standing(T)
+    tracks, skin = _tracks_on(m, q, np.random.default_rng(4), n=60)
+    slid = q.copy()
+    slid[:, 0] += 0.002 * np.arange(T)
+    feet = np.isin(skin.joints[:, 0] + 1, [m.body("foot_l").id, m.body("foot_r").id])
+    vis = np.ones(tracks.positions.shape[:2], bool)
+    vis[:, feet] = False
+    term, info = _tracks_term(m, slid, Tracks(tracks.positions, vis, fps=FPS), skin)
+    s = info["contacts"]
+    assert len(s.chains()) == 2
+    fr = Sweep(m, threads=1)(slid, jac=False)
+    agree = np.ones((T, m.nv), bool)
+    left = limb_dofs(m, m.body("foot_l").id)
+    agree[8:, left] = False  # the left leg disagrees from frame 8 on
+    out = anchors_from_tracks(m, slid, s, term, min_z=3.0, agree=agree)
+    col = list(s.names).index("foot_l")
+    on = np.flatnonzero(s.pin[:, col])
+    assert on[0] < 8 < on[-1]
+    x = fr.points(on, np.full(len(on), s.bodies[col]), s.local[on, col])[:, :2]
+    want = x[on < 8].mean(axis=0)
+    assert np.allclose(out.anchor[on, col, :2], want, atol=1e-9)
+    # Detection's anchor, the whole phase's mean, is more than 10 mm from that.
+    assert np.abs(s.anchor[on, col, 0] - want[0]).min() > 0.01
+    others = np.ones(len(s.names), bool)
+    others[col] = False
+    assert np.array_equal(out.anchor[:, others], s.anchor[:, others])  # agrees throughout
+    assert np.array_equal(anchors_from_tracks(m, slid, s, term, min_z=3.0).anchor, s.anchor)
+    agree[:, left] = False  # nowhere: nothing to trust
+    out = anchors_from_tracks(m, slid, s, term, min_z=3.0, agree=agree)
+    assert np.array_equal(out.anchor, s.anchor)
+
+
 def test_with_tracks_the_solver_stops_at_tracks_ftol_and_without_at_its_own(monkeypatch):
     # RefineOptions.tracks_ftol raises the solver's ftol with tracks only (without
     # tracks the late iterations still pay), and never lowers one set higher.
