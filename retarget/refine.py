@@ -1089,7 +1089,8 @@ def anchors_from_tracks(
     frames give shifts of 1–3 mm (and 10 mm from a single one), which the hard
     contact rows then held for the whole phase.
 
-    ``agree``: (T, nv) where the input agrees with its tracks (:func:`input_agrees`).
+    ``agree``: (T, nv) where the input agrees with its tracks (refine passes
+    :func:`input_agrees` with ``strict``).
     A chain that its tracks leave where it is (none on its limb end, or a shift under
     ``min_z``) but whose limb (:func:`limb_dofs` of each phase's body) agrees in some
     of its frames and not in others is planted at the mean of its point over the
@@ -1640,7 +1641,9 @@ def refine(
             term,
             limbs=limbs,
             min_z=opt.anchor_min_z,
-            agree=input_agrees(model, contact_ref, fps, term, frames=limbs[0]),
+            # The strict test, the stiff closeness's: with the plain one a few more
+            # chains moved, for the same gain (horse penetrate 1.27 -> 1.28 mm).
+            agree=input_agrees(model, contact_ref, fps, term, frames=limbs[0], strict=True),
         )
         problem = _with_schedule(problem, schedule, contact_ref)
     loosened = 0
