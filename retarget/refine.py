@@ -239,7 +239,9 @@ class RefineOptions:
         :func:`input_agrees` with ``strict``; None: as elsewhere), ``closeness_held``
         (with tracks, σ of the tracks, ``track_sigma_rel`` times scale: where a held
         contact phase plants a point more than this far, horizontally, from where the
-        input has it, the joints of its limb lose the trusted closeness within
+        input has it, or where a phase put at the floor has its point more than this
+        far above or below it for 3 frames or more, beyond the body's as a whole, the
+        joints of its limb lose the trusted closeness within
         ``closeness_held_s`` seconds of those frames, :func:`held_corrections`; the
         contact rows will move the limb there, and a stiff closeness squeezed that
         correction into the frames it must be made in; None: never),
@@ -1357,38 +1359,69 @@ def held_corrections(
     schedule: ContactSchedule,
     threshold: float,
     frames: int = 0,
+    min_run: int | None = 3,
 ) -> NDArray[np.bool_]:
     """(T, nv) bool: the dofs of each held contact body's limb (:func:`limb_dofs`)
     within ``frames`` frames of a held frame (:attr:`ContactSchedule.hold`) whose
     planted point is more than ``threshold`` (m) from its anchor horizontally at
-    ``qpos`` (T, nq): the contact rows will move that limb there.
+    ``qpos`` (T, nq), or of a run of at least ``min_run`` frames put at the floor
+    (:attr:`ContactSchedule.snap`, held or not) in which it is more than ``threshold``
+    above or below the floor: the contact rows will move that limb there.
 
-    Horizontally only: a planted point a few centimetres above the floor at a phase's
-    first or last frame (a hoof rolling onto it) is pulled down by one frame's rows, a
-    correction the stiff closeness of its neighbours does not squeeze. On the
-    benchmark's spider ``clean`` row a tip 24 mm up in the clip's last frame, loosened
-    over 7 frames, took it 0.22 -> 0.26 mm from the ground truth."""
+    Vertically only in runs (None: never): a planted point a few centimetres above the
+    floor at a phase's first or last frame (a hoof rolling onto it) is pulled down by
+    one frame's rows, a correction the stiff closeness of its neighbours does not
+    squeeze. On the benchmark's spider ``clean`` row a tip 24 mm up in the clip's last
+    frame, loosened over 7 frames, took it 0.22 -> 0.26 mm from the ground truth. A
+    foot that sinks for a stretch is another matter: the test biped swinging its knee
+    with its foot planted has that foot up to 19 mm in the floor for ten frames, in a
+    phase let go horizontally because its tracks slide, and the stiff closeness of
+    its hip and ankle left the whole lift to the knee: at ``closeness_trusted`` 20 it
+    ended 2.32 mm from the truth (the solver stalled), 1.13 with these runs counted.
+    Each frame's heights are taken less that of the point nearest its floor height, so
+    that a body sunk or lifted as a whole keeps its limbs' closeness: without that,
+    the benchmark's ``penetrate`` and ``float`` rows lost 0.1–0.5 mm MPJPE (horse
+    ``penetrate`` 1.27 -> 1.55 mm) as their legs bent instead of their roots moving.
+    With it the benchmark's rows moved by 0.01 mm at most (CMU's, lower)."""
     T = qpos.shape[0]
     if schedule.num_frames != T:
         raise InputError(f"the contact schedule has {schedule.num_frames} frames, the motion {T}")
     out = np.zeros((T, model.nv), bool)
     held = schedule.hold
-    if not held.any():  # type: ignore[union-attr]
+    snap = schedule.snap if min_run is not None else np.zeros_like(held)
+    if not held.any() and not snap.any():  # type: ignore[union-attr]
         return out
-    from scipy.ndimage import maximum_filter1d
+    from scipy.ndimage import binary_opening, maximum_filter1d
 
     fr = _frames_at(model, qpos)
     width = 2 * max(int(frames), 0) + 1
+    # (T, B) height of each point put at the floor over it, NaN elsewhere; less, in
+    # each frame, that of the point nearest its floor height: a body sunk or lifted as
+    # a whole (its root's artifact) is moved by its root, and its limbs keep their
+    # closeness; a limb sunk further than the rest is corrected by its own joints.
+    dz = np.full(held.shape, np.nan)
     for i, b in enumerate(schedule.bodies):
+        t = np.flatnonzero(snap[:, i])
+        if len(t):
+            z = fr.points(t, np.full(len(t), int(b)), schedule.local[t, i])[:, 2]
+            dz[t, i] = z - schedule.anchor[t, i, 2]
+    some = np.flatnonzero(snap.any(axis=1))
+    if len(some):
+        near0 = np.nanargmin(np.abs(dz[some]), axis=1)
+        dz[some] -= dz[some, near0][:, None]
+    for i, b in enumerate(schedule.bodies):
+        far = np.zeros(T, bool)
         t = np.flatnonzero(held[:, i])  # type: ignore[index]
-        if not len(t):
-            continue
-        x = fr.points(t, np.full(len(t), int(b)), schedule.local[t, i])
-        far = np.zeros(T, np.uint8)
-        far[t[np.linalg.norm((x - schedule.anchor[t, i])[:, :2], axis=-1) > threshold]] = 1
+        if len(t):
+            x = fr.points(t, np.full(len(t), int(b)), schedule.local[t, i])
+            far[t[np.linalg.norm((x - schedule.anchor[t, i])[:, :2], axis=-1) > threshold]] = True
+        if min_run is not None:
+            off = np.abs(np.nan_to_num(dz[:, i])) > threshold
+            # Opening by min_run frames keeps exactly the runs at least that long.
+            far |= binary_opening(off, structure=np.ones(int(min_run), bool))  # type: ignore[arg-type]
         if not far.any():
             continue
-        near = maximum_filter1d(far, width, mode="constant") > 0
+        near = maximum_filter1d(far.astype(np.uint8), width, mode="constant") > 0
         out[np.ix_(near, limb_dofs(model, int(b)))] = True
     return out
 

@@ -1216,8 +1216,9 @@ def test_limb_dofs_run_from_the_body_up_to_the_branch_without_the_free_root():
 def test_held_corrections_mark_the_limb_around_frames_planted_off_the_input():
     # The standing biped's own schedule plants every point where the input has it;
     # moved 10 mm along x in frames 8-9 on the left foot, the left leg's dofs are
-    # marked in frames 6-11 (2 frames around) and nothing else. 10 mm up instead is
-    # not a horizontal correction; under the threshold nothing is marked.
+    # marked in frames 6-11 (2 frames around) and nothing else. 10 mm up instead, for
+    # two frames, is a foot rolling onto its point (min_run 3); under the threshold
+    # nothing is marked.
     from retarget.refine import held_corrections, limb_dofs
 
     m = biped()
@@ -1237,6 +1238,26 @@ def test_held_corrections_mark_the_limb_around_frames_planted_off_the_input():
             expect[6:12, limb_dofs(m, m.body("foot_l").id)] = True
         assert np.array_equal(out, expect)
         assert not held_corrections(m, q, moved, 0.015, 2).any()
+    # 10 mm up (or down) for 3 frames of a phase put at the floor is a stretch the
+    # floor and contact rows must lift (or lower) the foot through: marked.
+    assert s.snap[:, col].all()
+    for dz in (0.010, -0.010):
+        anchor = s.anchor.copy()
+        anchor[8:11, col, 2] += dz
+        moved = replace(s, anchor=anchor)
+        expect = np.zeros((T, m.nv), bool)
+        expect[6:13, limb_dofs(m, m.body("foot_l").id)] = True
+        assert np.array_equal(held_corrections(m, q, moved, 0.005, 2), expect)
+        assert not held_corrections(m, q, moved, 0.005, 2, min_run=4).any()
+        assert not held_corrections(m, q, moved, 0.005, 2, min_run=None).any()
+    # Both feet 10 mm off: the body is lifted (or sunk) as a whole, its root's to move.
+    assert s.snap.all()
+    anchor = s.anchor.copy()
+    anchor[8:11, :, 2] += 0.010
+    assert not held_corrections(m, q, replace(s, anchor=anchor), 0.005, 2).any()
+    anchor[8:11, col, 2] += 0.010  # and the left foot 10 mm more
+    out = held_corrections(m, q, replace(s, anchor=anchor), 0.005, 2)
+    assert np.array_equal(out, expect)
     # A margin longer than the clip marks all of it, and only the left leg.
     anchor = s.anchor.copy()
     anchor[8:10, col, 0] += 0.010
@@ -1251,8 +1272,8 @@ def test_a_limb_the_contacts_move_loses_its_trusted_closeness_and_the_rest_stays
     # Exact tracks agree with the standing biped everywhere, so its closeness is the
     # stiff one; a given schedule plants the left foot 20 mm ahead of it. With the
     # trusted closeness kept there, the stiff root and right leg share the correction
-    # (0.39 and 0.27 mm); loosened on the left leg (closeness_held), the leg makes it
-    # (0.02 mm each).
+    # (0.097 and 0.057 mm at closeness_trusted 20, 0.39 and 0.27 at 10); loosened on
+    # the left leg (closeness_held), the leg makes it (0.006 and 0.005 mm).
     m = biped()
     T = 30
     q = standing(T)
@@ -1272,5 +1293,5 @@ def test_a_limb_the_contacts_move_loses_its_trusted_closeness_and_the_rest_stays
         loosened[held] = res.solver["closeness_loosened"]
     held = RefineOptions().closeness_held
     assert loosened[None] == 0 and loosened[held] > 0
-    assert np.all(moved[None] > 2e-4)
+    assert np.all(moved[None] > 4e-5)
     assert np.all(moved[held] < 0.2 * moved[None])
