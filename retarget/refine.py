@@ -60,8 +60,17 @@ model's ``act_phys_scale``, about a leg length):
   the closeness is stiffer (``closeness_trusted``): there the tracks' noise is all
   they would move it by. On the benchmark the clean rows' MPJPE fell by a quarter to a
   half at 3× (fox 1.19 → 0.75 mm, spider 1.24 → 0.63), and horse ``selfpen`` and bird
-  ``float`` met their goals; at 10× (the default) fox 0.75 → 0.47, horse 1.15 → 0.87,
-  and CMU ``skate`` met its goal; at 20× snake ``skate`` missed its track goal. Without
+  ``float`` met their goals; at 10× fox 0.75 → 0.47, horse 1.15 → 0.87, and CMU
+  ``skate`` met its goal; at 20× snake ``skate`` then missed its track goal. With the
+  strict test below and the held-contact rule, 20× (the default) lowered 35 of the 40
+  rows again (horse ``clean`` 0.60 → 0.49 mm, spider 0.22 → 0.12, snake 0.36 → 0.17)
+  and horse and spider ``skate`` met their goals (0.78 → 0.65 mm against an input's
+  0.69, 0.30 → 0.21 against 0.24); the floating rows rose (fox 1.04 → 1.08, horse 1.16
+  → 1.28), and snake ``skate`` 3.01 → 3.52 (its track goal still met). At 40× fox
+  ``float`` 1.49 mm and snake ``skate`` missed its track goal. The cost: where the
+  contact rows must move an input its tracks agree with everywhere (the horse's
+  walk through the CLI, which skates by construction) the solver stalled, with track
+  error 21.59 → 22.51 mm and jerk 701 → 663 rad/s³. Without
   the jitter test in the mask, the jittered rows' jerk doubled (fox 704 → 1292
   rad/s³). A stiff closeness holds whatever the mask lets through, so the mask is
   also judged by the strict agreement test (:func:`input_agrees`): the snake whose
@@ -315,7 +324,7 @@ class RefineOptions:
     closeness_max_rad: float = 0.01
     closeness_huber: float | None = 0.25
     closeness_past_range: float | None = 10.0
-    closeness_trusted: float | None = 10.0
+    closeness_trusted: float | None = 20.0
     closeness_held: float | None = 1.0
     closeness_held_s: float = 0.2
     smooth_cutoff_hz: float | None = 6.0
