@@ -1081,6 +1081,17 @@ def test_a_trusted_input_is_held_closer_under_noisy_tracks_and_a_bent_knee_still
     assert RefineOptions.least_squares().closeness_trusted is None
 
 
+def _sliding_biped(T: int = 20):
+    """(model, the standing biped, the same sliding 2 mm/frame along x, exact tracks
+    of the standing one, their skin)."""
+    m = biped()
+    q = standing(T)
+    tracks, skin = _tracks_on(m, q, np.random.default_rng(4), n=60)
+    slid = q.copy()
+    slid[:, 0] += 0.002 * np.arange(T)
+    return m, q, slid, tracks, skin
+
+
 def test_a_sliding_planted_point_is_anchored_where_its_tracks_are_seen():
     # The biped slides 2 mm/frame along x (a dragged foot's input) while its exact
     # tracks stand still, and the left foot's tracks are seen only in the phase's
@@ -1090,12 +1101,8 @@ def test_a_sliding_planted_point_is_anchored_where_its_tracks_are_seen():
     # anchor's offset (~19 mm, the input's position at the phase's middle frame).
     from retarget.refine import anchors_from_tracks
 
-    m = biped()
     T = 20
-    q = standing(T)
-    tracks, skin = _tracks_on(m, q, np.random.default_rng(4), n=60)
-    slid = q.copy()
-    slid[:, 0] += 0.002 * np.arange(T)
+    m, q, slid, tracks, skin = _sliding_biped(T)
     left = skin.joints[:, 0] + 1 == m.body("foot_l").id  # skin joint j: body j + 1
     assert left.sum() >= 3
     vis = np.ones(tracks.positions.shape[:2], bool)
@@ -1123,12 +1130,8 @@ def test_a_chain_its_tracks_leave_is_planted_where_its_limb_agrees_with_them():
     # its anchor.
     from retarget.refine import anchors_from_tracks, limb_dofs
 
-    m = biped()
     T = 20
-    q = standing(T)
-    tracks, skin = _tracks_on(m, q, np.random.default_rng(4), n=60)
-    slid = q.copy()
-    slid[:, 0] += 0.002 * np.arange(T)
+    m, _, slid, tracks, skin = _sliding_biped(T)
     feet = np.isin(skin.joints[:, 0] + 1, [m.body("foot_l").id, m.body("foot_r").id])
     vis = np.ones(tracks.positions.shape[:2], bool)
     vis[:, feet] = False
