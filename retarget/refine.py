@@ -1395,6 +1395,9 @@ def held_corrections(
     T = qpos.shape[0]
     if schedule.num_frames != T:
         raise InputError(f"the contact schedule has {schedule.num_frames} frames, the motion {T}")
+    bad_run = isinstance(min_run, bool) or not isinstance(min_run, (int, np.integer))
+    if min_run is not None and (bad_run or min_run < 1):
+        raise InputError(f"held_corrections: min_run must be an int >= 1 or None, got {min_run!r}")
     out = np.zeros((T, model.nv), bool)
     held = schedule.hold
     snap = schedule.snap if min_run is not None else np.zeros_like(held)

@@ -1253,6 +1253,8 @@ def test_held_corrections_mark_the_limb_around_frames_planted_off_the_input():
         assert np.array_equal(held_corrections(m, q, moved, 0.005, 2), expect)
         assert not held_corrections(m, q, moved, 0.005, 2, min_run=4).any()
         assert not held_corrections(m, q, moved, 0.005, 2, min_run=None).any()
+    with pytest.raises(InputError, match="min_run"):
+        held_corrections(m, q, moved, 0.005, 2, min_run=0)
     # Both feet 10 mm off: the body is lifted (or sunk) as a whole, its root's to move.
     assert s.snap.all()
     anchor = s.anchor.copy()
