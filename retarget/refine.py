@@ -208,6 +208,7 @@ __all__ = [
     "lifted",
     "refine",
     "rejudged",
+    "released_where_disagreeing",
     "slides_from_input",
     "slides_from_tracks",
 ]
@@ -278,6 +279,10 @@ class RefineOptions:
         may be the artifact) or "auto" ("tracks" when there are tracks);
         ``anchor_min_z``: with "tracks", a chain is moved only when its tracks' shift
         is this many standard errors from zero (None: always);
+        ``release_disagreeing``: with tracks, a held chain of contact phases whose limb
+        disagrees with its tracks in every one of its frames is let go (its contact rows
+        dropped, the floor inequality kept; :func:`released_where_disagreeing`: a limb
+        bent past its range down to the floor);
         ``slide_from_tracks``: with tracks, a phase whose tracks show its planted point
         sliding faster than the checks' skate speed, or carried further than
         ``slide_travel_rel`` (fraction of scale, None: speed only), drops its contact
@@ -342,6 +347,7 @@ class RefineOptions:
     tolerance_rel: float = 1e-3
     anchors: str = "auto"
     anchor_min_z: float | None = 3.0
+    release_disagreeing: bool = True
     slide_from_tracks: bool = True
     slide_travel_rel: float | None = 0.02
     slide_lying_rel: float | None = 0.5
@@ -1151,6 +1157,48 @@ def anchors_from_tracks(
     return replace(schedule, anchor=anchor)
 
 
+def released_where_disagreeing(
+    model: mujoco.MjModel,
+    schedule: ContactSchedule,
+    agree: NDArray[np.bool_],
+    frames: Frames,
+    step: float,
+) -> ContactSchedule:
+    """``schedule`` with each held chain (:meth:`ContactSchedule.chains`) whose limb
+    (:func:`limb_dofs` of each phase's body) disagrees with its tracks in every one of
+    its frames (``agree``, (T, nv), :func:`input_agrees`) no longer held
+    (:meth:`ContactSchedule.with_hold`, ``frames`` and ``step`` as there; the floor
+    inequality still applies).
+
+    Such a contact comes from a pose the tracks reject: a limb bent past its range that
+    brings its end down to the floor. The benchmark's horse ``limit`` row has its hoof
+    tip bent so for 7 frames, which detection planted 72–80 mm from its hovering ground
+    truth (0.84 -> 0.64 mm MPJPE over the clip when let go). A contact whose limb
+    agrees in some of its frames is a foot placed and then dragged, which
+    :func:`anchors_from_tracks` plants. Over the benchmark's 40 rows such chains are
+    held only in the ``limit`` and ``jitter`` rows (and the snake's dragged tail, whose
+    phases slide and are not held); the CMU ``jitter`` row lets 13 go, 1.44 -> 1.42
+    mm, its skating on the jittered frames 2.80 -> 3.11 mm/frame."""
+    hold = schedule.hold.copy()  # type: ignore[union-attr]
+    changed = False
+    for chain in schedule.chains():
+        b0, a0, _ = chain[0]
+        if not hold[a0, b0]:
+            continue
+        ok = np.concatenate(
+            [
+                agree[a:e][:, limb_dofs(model, int(schedule.bodies[b]))].all(axis=1)
+                for b, a, e in chain
+            ]
+        )
+        if ok.any():
+            continue
+        for b, a, e in chain:
+            hold[a:e, b] = False
+        changed = True
+    return schedule.with_hold(hold, frames, step) if changed else schedule
+
+
 def _anchor_where_agreeing(
     model: mujoco.MjModel,
     fr: Frames,
@@ -1679,17 +1727,17 @@ def refine(
             schedule = slides_from_tracks(
                 model, contact_ref, schedule, term, fps, v, travel, limbs=limbs
             )
+        # The strict test, the stiff closeness's: with the plain one a few more chains
+        # moved, for the same gain (horse penetrate 1.27 -> 1.28 mm).
+        agree = input_agrees(model, contact_ref, fps, term, frames=limbs[0], strict=True)
         schedule = anchors_from_tracks(
-            model,
-            contact_ref,
-            schedule,
-            term,
-            limbs=limbs,
-            min_z=opt.anchor_min_z,
-            # The strict test, the stiff closeness's: with the plain one a few more
-            # chains moved, for the same gain (horse penetrate 1.27 -> 1.28 mm).
-            agree=input_agrees(model, contact_ref, fps, term, frames=limbs[0], strict=True),
+            model, contact_ref, schedule, term, limbs=limbs, min_z=opt.anchor_min_z, agree=agree
         )
+        from act_phys.checks.base import CheckOptions
+
+        still = CheckOptions().skate_speed_rel * float(info["scale"]) / fps
+        if opt.release_disagreeing:
+            schedule = released_where_disagreeing(model, schedule, agree, limbs[0], still)
         problem = _with_schedule(problem, schedule, contact_ref)
     loosened = 0
     trusted = info.get("trusted")

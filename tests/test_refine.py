@@ -1160,6 +1160,33 @@ def test_a_chain_its_tracks_leave_is_planted_where_its_limb_agrees_with_them():
     assert np.array_equal(out.anchor, s.anchor)
 
 
+def test_a_held_chain_whose_limb_disagrees_throughout_is_let_go():
+    # A contact whose limb disagrees with its tracks in every frame comes from a pose
+    # the tracks reject (a hoof bent past its range down to the floor): no longer held.
+    # One that agrees in some frame (a foot placed, then dragged) stays held.
+    from retarget.refine import limb_dofs, released_where_disagreeing
+
+    m = biped()
+    T = 20
+    q = standing(T)
+    s = ContactSchedule.detect(m, q, FPS, scale=0.8)
+    assert s.hold.all() and len(s.chains()) == 2
+    fr = Sweep(m, threads=1)(q, jac=False)
+    step = 0.1 * 0.8 / FPS
+    agree = np.ones((T, m.nv), bool)
+    assert released_where_disagreeing(m, s, agree, fr, step) is s
+    left = limb_dofs(m, m.body("foot_l").id)
+    agree[1:, left] = False  # agrees in frame 0 only: kept
+    assert released_where_disagreeing(m, s, agree, fr, step) is s
+    agree[:, left] = False
+    out = released_where_disagreeing(m, s, agree, fr, step)
+    col = list(s.names).index("foot_l")
+    assert not out.hold[:, col].any()
+    others = np.arange(len(s.names)) != col
+    assert out.hold[:, others].all()
+    assert np.array_equal(out.anchor, s.anchor) and np.array_equal(out.pin, s.pin)
+
+
 def test_with_tracks_the_solver_stops_at_tracks_ftol_and_without_at_its_own(monkeypatch):
     # RefineOptions.tracks_ftol raises the solver's ftol with tracks only (without
     # tracks the late iterations still pay), and never lowers one set higher.
