@@ -1118,43 +1118,60 @@ def anchors_from_tracks(
     phase's mean, was held 17–20 mm from the ground truth (8 mm now)."""
     fr, res, seen, limb = limbs or _limb_residuals(model, qpos, schedule, tracks)
     anchor = schedule.anchor.copy()
-    if min_z is not None:
-        # The tracks' horizontal noise over the whole clip: the floor of a chain's own
-        # spread, which one or two samples cannot estimate.
-        r_all = res[..., :2][seen]
-        spread_all = _robust_spread(r_all) if len(r_all) else np.zeros(2)
+    # The tracks' horizontal noise over the whole clip: the floor of a chain's own
+    # spread, which one or two samples cannot estimate (with min_z).
+    r_all = res[..., :2][seen]
+    spread_all = _robust_spread(r_all) if len(r_all) else np.zeros(2)
     for chain in schedule.chains():
         # One correction per chain of phases (over all its frames): the chain's
         # hand-over offsets, set by detection, stay as they are.
         ks = limb[int(schedule.group[chain[0][0]])]  # type: ignore[index]
-        if not len(ks):
+        shift = _tracks_shift(fr, res, seen, ks, schedule, chain, anchor, spread_all, min_z)
+        if shift is None:  # the tracks leave it where it is
             _anchor_where_agreeing(model, fr, schedule, chain, agree, anchor)
             continue
-        # Each sample: where a track says the planted point is (its position at
-        # ``qpos`` plus the residual), less the anchor. The input's point may slide
-        # within the phase (a dragged foot, whose tracks may be seen only while the
-        # drag is small): the residual alone then measures the drag at that frame,
-        # not the anchor's offset.
-        parts = []
         for b, pa, pe in chain:
-            t = np.arange(pa, pe)
-            x = fr.points(t, np.full(pe - pa, schedule.bodies[b]), schedule.local[pa:pe, b])
-            d = x[:, :2] - anchor[pa:pe, b, :2]
-            parts.append((res[pa:pe][:, ks, :2] + d[:, None, :])[seen[pa:pe][:, ks]])
-        r = np.concatenate(parts)
-        if len(r):
-            shift = np.median(r, axis=0)
-            if min_z is not None:
-                # Standard error of a median of normal samples: 1.2533 σ / √n.
-                se = 1.2533 * np.maximum(_robust_spread(r), spread_all) / np.sqrt(len(r))
-                if np.linalg.norm(shift / np.maximum(se, 1e-12)) < min_z:
-                    _anchor_where_agreeing(model, fr, schedule, chain, agree, anchor)
-                    continue
-            for b, pa, pe in chain:
-                anchor[pa:pe, b, :2] += shift
-        else:
-            _anchor_where_agreeing(model, fr, schedule, chain, agree, anchor)
+            anchor[pa:pe, b, :2] += shift
     return replace(schedule, anchor=anchor)
+
+
+def _tracks_shift(
+    fr: Frames,
+    res: Array,
+    seen: NDArray[np.bool_],
+    ks: NDArray[np.int64],
+    schedule: ContactSchedule,
+    chain: list[tuple[int, int, int]],
+    anchor: Array,
+    spread_all: Array,
+    min_z: float | None,
+) -> Array | None:
+    """(2,) horizontal shift of ``chain`` by the tracks ``ks`` on its limb end, or None
+    when they have no sample there or (``min_z``) their shift is under their noise
+    (:func:`anchors_from_tracks`)."""
+    if not len(ks):
+        return None
+    # Each sample: where a track says the planted point is (its position at
+    # ``qpos`` plus the residual), less the anchor. The input's point may slide
+    # within the phase (a dragged foot, whose tracks may be seen only while the
+    # drag is small): the residual alone then measures the drag at that frame,
+    # not the anchor's offset.
+    parts = []
+    for b, pa, pe in chain:
+        t = np.arange(pa, pe)
+        x = fr.points(t, np.full(pe - pa, schedule.bodies[b]), schedule.local[pa:pe, b])
+        d = x[:, :2] - anchor[pa:pe, b, :2]
+        parts.append((res[pa:pe][:, ks, :2] + d[:, None, :])[seen[pa:pe][:, ks]])
+    r = np.concatenate(parts)
+    if not len(r):
+        return None
+    shift = np.median(r, axis=0)
+    if min_z is not None:
+        # Standard error of a median of normal samples: 1.2533 σ / √n.
+        se = 1.2533 * np.maximum(_robust_spread(r), spread_all) / np.sqrt(len(r))
+        if np.linalg.norm(shift / np.maximum(se, 1e-12)) < min_z:
+            return None
+    return shift
 
 
 def released_where_disagreeing(
@@ -1185,13 +1202,7 @@ def released_where_disagreeing(
         b0, a0, _ = chain[0]
         if not hold[a0, b0]:
             continue
-        ok = np.concatenate(
-            [
-                agree[a:e][:, limb_dofs(model, int(schedule.bodies[b]))].all(axis=1)
-                for b, a, e in chain
-            ]
-        )
-        if ok.any():
+        if _chain_agrees(model, schedule, chain, agree).any():
             continue
         for b, a, e in chain:
             hold[a:e, b] = False
@@ -1214,20 +1225,31 @@ def _anchor_where_agreeing(
     (:func:`anchors_from_tracks`)."""
     if agree is None:
         return
-    ok_parts, d_parts = [], []
-    for b, pa, pe in chain:
-        dofs = limb_dofs(model, int(schedule.bodies[b]))
-        ok = agree[pa:pe][:, dofs].all(axis=1) if len(dofs) else np.ones(pe - pa, bool)
-        t = np.arange(pa, pe)
-        x = fr.points(t, np.full(pe - pa, schedule.bodies[b]), schedule.local[pa:pe, b])
-        ok_parts.append(ok)
-        d_parts.append(x[:, :2] - anchor[pa:pe, b, :2])
-    ok = np.concatenate(ok_parts)
+    ok = _chain_agrees(model, schedule, chain, agree)
     if ok.all() or not ok.any():
         return
+    d_parts = []
+    for b, pa, pe in chain:
+        t = np.arange(pa, pe)
+        x = fr.points(t, np.full(pe - pa, schedule.bodies[b]), schedule.local[pa:pe, b])
+        d_parts.append(x[:, :2] - anchor[pa:pe, b, :2])
     shift = np.concatenate(d_parts)[ok].mean(axis=0)
     for b, pa, pe in chain:
         anchor[pa:pe, b, :2] += shift
+
+
+def _chain_agrees(
+    model: mujoco.MjModel,
+    schedule: ContactSchedule,
+    chain: list[tuple[int, int, int]],
+    agree: NDArray[np.bool_],
+) -> NDArray[np.bool_]:
+    """(n,) over the frames of ``chain`` ((column, start, stop) per phase): whether
+    every dof of the phase body's limb (:func:`limb_dofs`) agrees there (``agree``,
+    (T, nv); a limb without dofs agrees)."""
+    return np.concatenate(
+        [agree[a:e][:, limb_dofs(model, int(schedule.bodies[b]))].all(axis=1) for b, a, e in chain]
+    )
 
 
 def slides_from_tracks(
@@ -1718,10 +1740,10 @@ def refine(
         # Both steps read the same residuals (the schedule's groups and the pose do not
         # change in between).
         limbs = _limb_residuals(model, contact_ref, schedule, term)
-        if opt.slide_from_tracks:
-            from act_phys.checks.base import CheckOptions
+        from act_phys.checks.base import CheckOptions
 
-            v = CheckOptions().skate_speed_rel * float(info["scale"])
+        v = CheckOptions().skate_speed_rel * float(info["scale"])  # m/s
+        if opt.slide_from_tracks:
             rel = opt.slide_travel_rel
             travel = None if rel is None else rel * float(info["scale"])
             schedule = slides_from_tracks(
@@ -1733,11 +1755,8 @@ def refine(
         schedule = anchors_from_tracks(
             model, contact_ref, schedule, term, limbs=limbs, min_z=opt.anchor_min_z, agree=agree
         )
-        from act_phys.checks.base import CheckOptions
-
-        still = CheckOptions().skate_speed_rel * float(info["scale"]) / fps
         if opt.release_disagreeing:
-            schedule = released_where_disagreeing(model, schedule, agree, limbs[0], still)
+            schedule = released_where_disagreeing(model, schedule, agree, limbs[0], v / fps)
         problem = _with_schedule(problem, schedule, contact_ref)
     loosened = 0
     trusted = info.get("trusted")
