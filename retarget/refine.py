@@ -701,7 +701,9 @@ def build_problem(
         # and is inside its ranges, the tracks' noise is all they would move it by.
         # Judged more strictly than the smoothness target's mask: a stiff closeness
         # holds whatever it is given (input_agrees, strict).
-        trusted = trusted & input_agrees(model, q, fps, track_term, strict=True, frames=at_q)
+        agrees = input_agrees(model, q, fps, track_term, strict=True, frames=at_q)
+        info["agrees_strict"] = agrees  # refine's anchors read it too
+        trusted = trusted & agrees
         sig_c = np.where(trusted, np.broadcast_to(sig_c, trusted.shape) / stiff, sig_c)
         info["trusted"] = trusted  # (T, nv): where the closeness is stiffer
     data_terms = list(terms)
@@ -1654,6 +1656,7 @@ def refine(
 
     schedule: ContactSchedule | None = info["contacts"]
     contact_ref = problem.qpos  # the pose the schedule's anchors come from
+    input_q = contact_ref
     redetect_s: float | None = None
     geometry = info["geometry"]
     if (
@@ -1751,7 +1754,9 @@ def refine(
             )
         # The strict test, the stiff closeness's: with the plain one a few more chains
         # moved, for the same gain (horse penetrate 1.27 -> 1.28 mm).
-        agree = input_agrees(model, contact_ref, fps, term, frames=limbs[0], strict=True)
+        agree = info.get("agrees_strict") if contact_ref is input_q else None
+        if agree is None:
+            agree = input_agrees(model, contact_ref, fps, term, frames=limbs[0], strict=True)
         schedule = anchors_from_tracks(
             model, contact_ref, schedule, term, limbs=limbs, min_z=opt.anchor_min_z, agree=agree
         )
